@@ -42,6 +42,7 @@ def decision_params(cfg: CellConfig) -> DecisionParams:
         human_close_distance_m=s.human_close_distance_m,
         use_measured_human_speed=s.use_measured_human_speed,
         measured_human_speed_floor_m_s=s.measured_human_speed_floor_m_s,
+        measured_human_speed_k_sigma=s.measured_human_speed_k_sigma,
         intrusion_distance_m=s.intrusion_distance_m,
         sensing_k_sigma=s.sensing_k_sigma,
         sensing_uncertainty_min_m=s.sensing_uncertainty_min_m,

@@ -24,6 +24,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,6 +33,7 @@ import numpy as np
 
 from daemon.config import CellConfig
 from daemon.loop import SafetyLoop
+from daemon.status import CycleReport
 from daemon.wiring import (
     SimCell,
     build_estimator,
@@ -78,36 +80,61 @@ def run_simulation(cfg: CellConfig, scenario: Scenario, *, realtime: bool = Fals
                          decel_m_s2=cfg.robot.stopping.deceleration_m_s2)
     if realtime:
         return _run_realtime(cfg, scenario, truth, config_dir)
-    cell = build_sim_cell(cfg, scenario, config_dir=config_dir)
-    loop = _loop_for(cfg, cell, clock=cell.clock)
     fractions: list[tuple[float, float]] = []
-    dt = scenario.step_s
-    steps = round(scenario.duration_s / dt)
-    period_ns = loop.period_ns
-    next_cycle = cell.clock()
-    misses = 0
-    cell.robot_link.start()
-    try:
-        for _ in range(steps):
-            cell.world.step(dt)
-            now = cell.clock()
-            for dev in cell.devices:
-                dev.emit(now)  # type: ignore[attr-defined]
-            for src in cell.sources:
-                src.runner.pump(now)
-            deliver = getattr(cell.robot_link, "deliver", None)
-            if deliver is not None:
-                deliver(now)
-            while now >= next_cycle:
-                report = loop.cycle(now)
-                misses += int(report.cycle_time_s * 1e9 > period_ns)
-                fractions.append((cell.world.t_s, report.command.fraction))
-                next_cycle += period_ns
-            truth.observe(cell.world, dt)
-    finally:
-        cell.robot_link.close()
-        cell.close()
-    return SimulationResult(_metrics(cell, loop, truth, fractions, misses), truth, fractions)
+    run = _FastRun(cfg, scenario, truth, config_dir)
+    for world, report in run:
+        fractions.append((world.t_s, report.command.fraction))
+    return SimulationResult(_metrics(run.cell, run.loop, truth, fractions, run.misses), truth,
+                            fractions)
+
+
+def step_cycles(cfg: CellConfig, scenario: Scenario, *, config_dir: Path | None = None,
+                ) -> Iterator[tuple[World, CycleReport]]:
+    """Run `scenario` fast (simulated clock) and yield (world, report) after each safety
+    cycle, for analyses that look inside the loop (the world is live: read it at once)."""
+    yield from _FastRun(cfg, scenario, None, config_dir)
+
+
+class _FastRun:
+    """One fast run: world steps, device emissions, source pumps and safety cycles on the
+    simulated clock, in that order; iterating yields (world, report) per cycle."""
+
+    def __init__(self, cfg: CellConfig, scenario: Scenario, truth: TruthMonitor | None,
+                 config_dir: Path | None) -> None:
+        self.scenario = scenario
+        self.truth = truth
+        self.cell = build_sim_cell(cfg, scenario, config_dir=config_dir)
+        self.loop = _loop_for(cfg, self.cell, clock=self.cell.clock)
+        self.misses = 0
+
+    def __iter__(self) -> Iterator[tuple[World, CycleReport]]:
+        cell, loop = self.cell, self.loop
+        dt = self.scenario.step_s
+        steps = round(self.scenario.duration_s / dt)
+        period_ns = loop.period_ns
+        next_cycle = cell.clock()
+        cell.robot_link.start()
+        try:
+            for _ in range(steps):
+                cell.world.step(dt)
+                now = cell.clock()
+                for dev in cell.devices:
+                    dev.emit(now)  # type: ignore[attr-defined]
+                for src in cell.sources:
+                    src.runner.pump(now)
+                deliver = getattr(cell.robot_link, "deliver", None)
+                if deliver is not None:
+                    deliver(now)
+                while now >= next_cycle:
+                    report = loop.cycle(now)
+                    self.misses += int(report.cycle_time_s * 1e9 > period_ns)
+                    next_cycle += period_ns
+                    yield cell.world, report
+                if self.truth is not None:
+                    self.truth.observe(cell.world, dt)
+        finally:
+            cell.robot_link.close()
+            cell.close()
 
 
 def _run_realtime(cfg: CellConfig, scenario: Scenario, truth: TruthMonitor,

@@ -47,6 +47,7 @@ class PeopleArrays:
     height_m: F64
     sigma_m: F64
     measured: NDArray[np.bool_]
+    velocity_sigma_m_s: F64  # (K,) 1-sigma per velocity component (inf: unknown)
     clouds: tuple[F64 | None, ...]
     age_s: F64  # (K,) how old each person's data is at decision time (>= 0)
 
@@ -67,6 +68,7 @@ def people_arrays(people: Sequence[Person], now_ns: int | None = None) -> People
         height_m=np.array([p.height_m for p in ps], dtype=np.float64),
         sigma_m=np.array([p.sigma_m for p in ps], dtype=np.float64),
         measured=np.array([p.velocity_measured for p in ps], dtype=np.bool_),
+        velocity_sigma_m_s=np.array([p.velocity_sigma_m_s for p in ps], dtype=np.float64),
         clouds=tuple(None if p.points_m is None else
                      np.asarray(p.points_m, dtype=np.float64).reshape(-1, 3) for p in ps),
         age_s=np.array([0.0 if ref is None else max(0.0, (ref - p.t_ns) * 1e-9) for p in ps],
@@ -87,6 +89,31 @@ def z_d(sigma_m: F64, params: DecisionParams) -> F64:
     """Sensing uncertainty Z_d (m) per person: k sigma, not below the configured minimum."""
     out: F64 = np.maximum(params.sensing_k_sigma * sigma_m, params.sensing_uncertainty_min_m)
     return out
+
+
+def human_speeds(params: DecisionParams, people: PeopleArrays, separation_m: F64,
+                 v_dir_m_s: F64) -> tuple[F64, NDArray[np.bool_]]:
+    """The human speed v_h (m/s) per (person, robot point) pair, and where it is monitored.
+
+    `v_dir_m_s` (K, L): each person's estimated speed toward the pair's robot point (>= 0).
+    Default: the ISO 13855 speed by separation (2.0 m/s within 0.5 m, else 1.6), raised by
+    a larger estimated directed speed. With `use_measured_human_speed` (ISO/TS 15066 allows
+    a monitored speed), a person whose velocity is measured with a known sigma gets the
+    upper confidence bound `v_dir + measured_human_speed_k_sigma * sigma_v` instead, never
+    below `measured_human_speed_floor_m_s`.
+    """
+    iso = human_speed(separation=separation_m, v_far=params.human_speed_m_s,
+                      v_close=params.human_speed_close_m_s,
+                      close_distance=params.human_close_distance_m)
+    sigma_v = people.velocity_sigma_m_s
+    known = people.measured & np.isfinite(sigma_v)
+    monitored = np.broadcast_to((params.use_measured_human_speed & known)[:, None],
+                                separation_m.shape)
+    bound = v_dir_m_s + params.measured_human_speed_k_sigma * np.where(known, sigma_v,
+                                                                       0.0)[:, None]
+    v_h = np.where(monitored, np.maximum(params.measured_human_speed_floor_m_s, bound),
+                   np.maximum(iso, v_dir_m_s))
+    return v_h, monitored
 
 
 def evaluate_pairs(
@@ -110,10 +137,8 @@ def evaluate_pairs(
     so a held or late measurement widens the distance by what the person may have moved.
     `robot_point_v_m_s` is the measured velocity of each robot closest point; with `eff`
     the effective speed factor (None: unknown, use `v_unknown_m_s` (K, L) toward the person,
-    by default `params.max_link_speed_m_s`). `iso_human_speed`: the ISO 13855 speed by
-    separation (2.0 within 0.5 m), raised by a larger measured directed speed, or a
-    measured speed with a floor when the params allow it; False: the constant
-    `params.human_speed_m_s` (baseline).
+    by default `params.max_link_speed_m_s`). `iso_human_speed`: the human speed per pair
+    from `human_speeds`; False: the constant `params.human_speed_m_s` (baseline).
     """
     diff = person_point_m - robot_point_m
     norm = np.linalg.norm(diff, axis=2)
@@ -131,13 +156,9 @@ def evaluate_pairs(
     v_h_meas = np.where(degenerate, np.linalg.norm(v_p, axis=2),
                         -np.einsum("kc,klc->kl", people.velocity_m_s, u))
     v_h_meas = np.maximum(v_h_meas, 0.0)
+    monitored = np.zeros(separation_m.shape, dtype=np.bool_)
     if iso_human_speed:
-        iso = human_speed(separation=separation_m, v_far=params.human_speed_m_s,
-                          v_close=params.human_speed_close_m_s,
-                          close_distance=params.human_close_distance_m)
-        floor = np.where(params.use_measured_human_speed & people.measured[:, None],
-                         params.measured_human_speed_floor_m_s, iso)
-        v_h = np.maximum(floor, v_h_meas)
+        v_h, monitored = human_speeds(params, people, separation_m, v_h_meas)
     else:
         v_h = np.full(separation_m.shape, params.human_speed_m_s)
     zd = np.broadcast_to(z_d(people.sigma_m, params)[:, None], separation_m.shape)
@@ -180,6 +201,7 @@ def evaluate_pairs(
         "S_p": s_p,
         **terms,
         "v_h": float(v_h[i, j]),
+        "v_h_monitored": bool(monitored[i, j]),
         "v_r": v_r,
         "t_r": t_r_ij,
         "age_s": float(people.age_s[i]),

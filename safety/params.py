@@ -47,8 +47,9 @@ class DecisionParams:
     Law: `reaction_time_s` (T_r floor from config) and `command_latency_margin_s` (added to
     the measured latency: T_r = max(reaction_time_s, measured + margin)); ISO 13855 human
     speed `human_speed_m_s` beyond `human_close_distance_m`, `human_speed_close_m_s` within;
-    `use_measured_human_speed` lets a measured directed speed replace the ISO speed, never
-    below `measured_human_speed_floor_m_s`; `intrusion_distance_m` (C); Z_d =
+    `use_measured_human_speed` lets a measured directed speed replace the ISO speed: its
+    upper bound v_dir + `measured_human_speed_k_sigma` * sigma_v, never below
+    `measured_human_speed_floor_m_s`; `intrusion_distance_m` (C); Z_d =
     max(`sensing_k_sigma` * sigma, `sensing_uncertainty_min_m`); `point_radius_m` (radius
     of each point-cloud point); `stop_distance_m` (surface separation below which the
     fraction is 0).
@@ -74,6 +75,7 @@ class DecisionParams:
     human_close_distance_m: float = 0.5
     use_measured_human_speed: bool = False
     measured_human_speed_floor_m_s: float = 1.6
+    measured_human_speed_k_sigma: float = 2.0
     intrusion_distance_m: float = 0.85
     sensing_k_sigma: float = 3.0
     sensing_uncertainty_min_m: float = 0.0

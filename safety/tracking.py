@@ -49,9 +49,10 @@ inside the object (no clock: time is `now_ns`). Each cycle:
 
 Output: one `Person` per live track (id ascending) plus satellites. position = the filter
 estimate predicted to `now_ns`; sigma_m = √(largest eigenvalue of the position
-covariance); velocity_measured once the velocity's sigma is below
-`velocity_converged_sigma_m_s` and the track is not coasting; radius/height the largest of
-each sensor's latest detection within `extent_window_s`; points from the newest cloud.
+covariance); velocity_sigma_m_s = √(velocity variance per axis); velocity_measured once
+that sigma is at most `velocity_converged_sigma_m_s` and the track is not coasting;
+radius/height the largest of each sensor's latest detection within `extent_window_s`;
+points from the newest cloud.
 """
 
 from __future__ import annotations
@@ -131,7 +132,7 @@ class TrackerParams:
     max_coast_near_robot_s: float = 3.0  # ... within near_robot_m of a robot point
     near_robot_m: float = 2.0
     coast_velocity_tau_s: float = 0.5  # time constant of the velocity decay when coasting
-    velocity_converged_sigma_m_s: float = 0.3  # velocity_measured below this velocity sigma
+    velocity_converged_sigma_m_s: float = 0.5  # velocity_measured at or below this sigma
     history_s: float = 0.5  # measurement history kept per track for late detections
     max_measurement_age_s: float = 1.0  # older detections are not filtered (still occupy)
     max_future_s: float = 0.05  # detections stamped later than now + this: not filtered
@@ -617,7 +618,8 @@ class PeopleTracker:
             sigma_m=sigma, confirmed=t.state in (TrackState.CONFIRMED, TrackState.COASTING),
             velocity_measured=(not coasting and t.state is TrackState.CONFIRMED
                                and sigma_v <= prm.velocity_converged_sigma_m_s),
-            category=category, sources=tuple(sorted(t.sources)), points_m=points)
+            category=category, sources=tuple(sorted(t.sources)), points_m=points,
+            velocity_sigma_m_s=sigma_v)
 
     def _hold(self, healthy: list[Detection], track_of: dict[int, _Track], now_ns: int,
               healthy_sensors: frozenset[str], sensor_frames_ns: Mapping[str, int] | None,

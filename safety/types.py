@@ -8,6 +8,7 @@ These types are plain frozen data; they never do I/O.
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -79,8 +80,9 @@ class Person:
     """A tracked person (or person-like body) in the cell frame, as SSM consumes it.
 
     Same geometry conventions as `Detection`; `velocity_m_s` is the estimated velocity
-    (zeros when unknown: the SSM law then applies the ISO 13855 speed). `sigma_m` feeds
-    Z_d. `track_id` is stable across cycles; `sources` names the sensors that saw it.
+    (zeros when unknown: the SSM law then applies the ISO 13855 speed) and
+    `velocity_sigma_m_s` the 1-sigma of each of its components (inf: unknown). `sigma_m`
+    feeds Z_d. `track_id` is stable across cycles; `sources` names the sensors that saw it.
     """
 
     track_id: int
@@ -95,6 +97,7 @@ class Person:
     category: Category = Category.UNKNOWN
     sources: tuple[str, ...] = ()
     points_m: FloatArray | None = None
+    velocity_sigma_m_s: float = math.inf
 
 
 class RobotMode(enum.IntEnum):

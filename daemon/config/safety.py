@@ -38,9 +38,11 @@ class SafetyConfig(Strict):
     human_speed_m_s: PositiveFloat = 1.6  # ISO 13855 walking speed
     human_speed_close_m_s: PositiveFloat = 2.0  # ISO 13855 speed inside the close distance
     human_close_distance_m: PositiveFloat = 0.5  # ISO 13855: 2.0 m/s up to this distance
-    # True: a measured directed human speed may replace the ISO speed, never below the floor
+    # True: a measured directed human speed may replace the ISO speed (ISO/TS 15066 allows a
+    # monitored speed): its upper bound v + k * sigma_v, never below the floor
     use_measured_human_speed: bool = False
     measured_human_speed_floor_m_s: PositiveFloat = 1.0
+    measured_human_speed_k_sigma: NonNegFloat = Field(default=2.0, le=10.0)
     intrusion_distance_m: NonNegFloat = 0.85  # C (ISO 13855 whole-body approach)
     sensing_k_sigma: NonNegFloat = Field(default=3.0, le=10.0)  # Z_d = k * person sigma
     sensing_uncertainty_min_m: NonNegFloat = 0.0  # Z_d never below this

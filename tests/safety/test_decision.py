@@ -258,15 +258,40 @@ def test_larger_measured_directed_human_speed_is_used() -> None:
 
 
 def test_measured_human_speed_with_floor_only_when_allowed() -> None:
-    params = replace(P, use_measured_human_speed=True, measured_human_speed_floor_m_s=0.8)
-    slow = person(velocity_m_s=(0.0, 0.3, 0.0), velocity_measured=True)
+    params = replace(P, use_measured_human_speed=True, measured_human_speed_floor_m_s=0.8,
+                     measured_human_speed_k_sigma=2.0)
+    slow = person(velocity_m_s=(0.0, 0.3, 0.0), velocity_measured=True, velocity_sigma_m_s=0.1)
     d = decide(RUNNING, snap((slow,)), NOW, params)
-    assert d.detail["ssm"]["v_h"] == pytest.approx(0.8)
-    unmeasured = person(velocity_m_s=(0.0, 0.3, 0.0), velocity_measured=False)
-    assert decide(RUNNING, snap((unmeasured,)), NOW, params).detail["ssm"]["v_h"] == 1.6
-    fast = person(velocity_m_s=(0.0, 1.9, 0.0), velocity_measured=True)
+    assert d.detail["ssm"]["v_h"] == pytest.approx(0.8)  # 0.3 + 2 * 0.1 is below the floor
+    assert d.detail["ssm"]["v_h_monitored"] is True
+    unmeasured = person(velocity_m_s=(0.0, 0.3, 0.0), velocity_measured=False,
+                        velocity_sigma_m_s=0.1)
+    d = decide(RUNNING, snap((unmeasured,)), NOW, params)
+    assert d.detail["ssm"]["v_h"] == 1.6 and d.detail["ssm"]["v_h_monitored"] is False
+    fast = person(velocity_m_s=(0.0, 1.9, 0.0), velocity_measured=True, velocity_sigma_m_s=0.1)
     assert decide(RUNNING, snap((fast,)), NOW, params).detail["ssm"]["v_h"] == pytest.approx(
-        1.9, abs=0.05)
+        2.1, abs=0.05)
+    # the ISO speed stays unless the config allows a measured one
+    assert decide(RUNNING, snap((slow,)), NOW, P).detail["ssm"]["v_h"] == pytest.approx(1.6)
+
+
+def test_measured_human_speed_is_an_upper_bound_with_k_sigma() -> None:
+    params = replace(P, use_measured_human_speed=True, measured_human_speed_floor_m_s=0.5,
+                     measured_human_speed_k_sigma=3.0)
+    uncertain = person(velocity_m_s=(0.0, 0.3, 0.0), velocity_measured=True,
+                       velocity_sigma_m_s=0.4)
+    d = decide(RUNNING, snap((uncertain,)), NOW, params)
+    assert d.detail["ssm"]["v_h"] == pytest.approx(0.3 + 3 * 0.4, abs=0.05)
+    # a velocity without a known sigma is not monitored: the ISO speed
+    unknown = person(velocity_m_s=(0.0, 0.3, 0.0), velocity_measured=True)
+    assert decide(RUNNING, snap((unknown,)), NOW, params).detail["ssm"]["v_h"] == 1.6
+    # walking past (no speed toward the arm): the floor; the fraction is higher than ISO
+    passer = person(velocity_m_s=(1.4, 0.0, 0.0), velocity_measured=True,
+                    velocity_sigma_m_s=0.1)
+    mon = decide(RUNNING, snap((passer,)), NOW, params)
+    iso = decide(RUNNING, snap((passer,)), NOW, P)
+    assert mon.detail["ssm"]["v_h"] == pytest.approx(0.5, abs=0.05)
+    assert mon.detail["target"] > iso.detail["target"]
 
 
 def test_close_person_uses_the_close_human_speed() -> None:

@@ -169,6 +169,22 @@ def test_velocity_error_depth_only(speed: float) -> None:
     assert velocity_rms(truth, out) < 0.25
 
 
+def test_velocity_sigma_is_exported_and_bounds_the_error_of_a_steady_walker() -> None:
+    w = walker((-3.0, 0.4), (1.3, 0.0))
+    truth: Truth = lambda t: [w(t)]  # noqa: E731
+    out = run(PeopleTracker(), simulate(truth, [DEPTH], 4.0, seed=5))
+    steady = [p for _, ps in out[60:] for p in ps if p.confirmed]
+    assert steady and all(p.velocity_measured for p in steady)
+    sig = np.array([p.velocity_sigma_m_s for p in steady])
+    assert np.all(np.isfinite(sig)) and np.all(sig <= 0.5)
+    # the 2-sigma bound holds the per-axis error of the steady walker
+    err = np.array([abs(p.velocity_m_s[0] - 1.3) for p in steady])
+    assert np.mean(err <= 2 * sig) > 0.95
+    # a brand-new track's velocity is not known well enough to count as measured
+    first = [p for _, ps in out[:3] for p in ps]
+    assert all(p.velocity_sigma_m_s > 0.5 and not p.velocity_measured for p in first)
+
+
 def test_velocity_not_measured_before_the_filter_converged() -> None:
     w = walker((0.0, 0.0), (1.3, 0.0))
     truth: Truth = lambda t: [w(t)]  # noqa: E731
