@@ -76,8 +76,7 @@ def _loop_for(cfg: CellConfig, cell: SimCell, *, clock: Any) -> SafetyLoop:
 def run_simulation(cfg: CellConfig, scenario: Scenario, *, realtime: bool = False,
                    config_dir: Path | None = None) -> SimulationResult:
     """Run `scenario` in the simulated cell of `cfg`; return metrics and traces."""
-    truth = TruthMonitor(reaction_time_s=cfg.safety.reaction_time_s,
-                         decel_m_s2=cfg.robot.stopping.deceleration_m_s2)
+    truth = TruthMonitor(reaction_time_s=cfg.safety.reaction_time_s)
     if realtime:
         return _run_realtime(cfg, scenario, truth, config_dir)
     fractions: list[tuple[float, float]] = []

@@ -105,7 +105,11 @@ def link_origins_limit(
     person_pt = np.transpose(q, (1, 0, 2))
     robot_pt = np.broadcast_to(pos[None, :, :], person_pt.shape)
     v_pt = np.broadcast_to(vel[None, :, :], person_pt.shape)
+    eff = speed_factor(robot, params)
+    peak = (params.max_link_speed_m_s if eff is None
+            else float(np.linalg.norm(vel, axis=1).max()) / eff)
     return evaluate_pairs(
-        params=params, t_r=t_r, eff=speed_factor(robot, params), people=people,
+        params=params, t_r=t_r, eff=eff, people=people,
         names=ORIGIN_NAMES, separation_m=sep, person_point_m=person_pt,
-        robot_point_m=robot_pt, robot_point_v_m_s=v_pt, iso_human_speed=False)
+        robot_point_m=robot_pt, robot_point_v_m_s=v_pt, iso_human_speed=False,
+        peak_unscaled_m_s=peak)

@@ -130,8 +130,15 @@ def evaluate_pairs(
     iso_human_speed: bool = True,
     stop_code: ReasonCode = ReasonCode.SSM_STOP,
     v_unknown_m_s: F64 | None = None,
+    peak_unscaled_m_s: float | None = None,
 ) -> Limit:
     """Apply the law to K x L pairs (arrays (K, L) and (K, L, 3)).
+
+    The robot stops along its path, so every point halts when its fastest point does:
+    T_s is the robot's (`params.stopping` at the fastest point's speed) and a point covers
+    its share of the fastest point's stopping distance. `peak_unscaled_m_s`: the robot's
+    fastest point at full speed (None: the largest unscaled pair speed, i.e. each
+    point stops on its own).
 
     T_r per person is max(`t_r`, age of the person's data + the command latency margin),
     so a held or late measurement widens the distance by what the person may have moved.
@@ -166,11 +173,15 @@ def evaluate_pairs(
     tr = np.broadcast_to(t_rk[:, None], separation_m.shape)
     c = params.intrusion_distance_m
     zr = params.robot_uncertainty_m
-    v_max = params.stopping.max_speed(separation=separation_m, v_h=v_h, t_r=tr, c=c,
-                                      z_d=zd, z_r=zr)
     approaching = v_r_unscaled > 0.0
-    frac = np.where(approaching, v_max / np.where(approaching, v_r_unscaled, 1.0), 1.0)
-    frac = np.clip(frac, 0.0, 1.0)
+    u_pair = np.where(approaching, v_r_unscaled, 1.0)
+    peak = (float(np.max(v_r_unscaled, initial=0.0)) if peak_unscaled_m_s is None
+            else float(peak_unscaled_m_s))
+    law = params.stopping.max_fraction(separation=separation_m, v_h=v_h, t_r=tr, c=c, z_d=zd,
+                                       z_r=zr, point_speed=u_pair,
+                                       peak_speed=np.maximum(peak, u_pair))
+    v_max = law * u_pair  # the pair's speed toward the person at that fraction (m/s)
+    frac = np.where(approaching, law, 1.0)
     too_close = separation_m < params.stop_distance_m
     frac = np.where(too_close, 0.0, frac)
     finite = (np.isfinite(separation_m) & np.isfinite(v_r_unscaled) & np.isfinite(v_max)
@@ -182,8 +193,10 @@ def evaluate_pairs(
     fraction = float(frac[i, j])
     v_r = max(float(v_r_meas[i, j]), 0.0)
     t_r_ij = float(tr[i, j])
-    t_s = float(params.stopping.time_s(v_r))
-    s_s = float(params.stopping.distance_m(v_r))
+    # the robot's stop from its current fastest point; this point's share of the distance
+    peak_now = max(peak * (eff if eff is not None else 0.0), v_r)
+    t_s = float(params.stopping.time_s(peak_now))
+    s_s = (v_r / peak_now) * float(params.stopping.distance_m(peak_now)) if peak_now > 0 else 0.0
     terms = {
         "S_h": float(v_h[i, j]) * (t_r_ij + t_s),
         "S_r": v_r * t_r_ij,
@@ -207,6 +220,8 @@ def evaluate_pairs(
         "age_s": float(people.age_s[i]),
         "v_max": float(v_max[i, j]),
         "v_r_unscaled": float(v_r_unscaled[i, j]),
+        "peak_unscaled": peak,
+        "T_s": t_s,
         "unscaled_known": eff is not None,
         "fraction": fraction,
         "term": term,
@@ -240,8 +255,12 @@ def cellguard_limit(
     if eff is None:  # paused: what each closest point could reach, capped at the worst case
         bound = motion.speed_bound(geom.robot_point_m, params.max_joint_speed_rad_s)
         v_unknown = np.minimum(bound, params.max_link_speed_m_s)
+        peak = params.max_link_speed_m_s
+    else:  # the fastest capsule end (every closest point is between two ends)
+        peak = float(max(np.linalg.norm(motion.va_m_s, axis=1).max(),
+                         np.linalg.norm(motion.vb_m_s, axis=1).max())) / eff
     return evaluate_pairs(
         params=params, t_r=t_r, eff=eff, people=people,
         names=motion.capsules.names, separation_m=geom.separation_m,
         person_point_m=geom.person_point_m, robot_point_m=geom.robot_point_m,
-        robot_point_v_m_s=v_pt, v_unknown_m_s=v_unknown)
+        robot_point_v_m_s=v_pt, v_unknown_m_s=v_unknown, peak_unscaled_m_s=peak)

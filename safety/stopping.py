@@ -1,8 +1,15 @@
 """How far and how long the robot takes to stop from a speed: per-robot stopping models.
 
-SI units: speed of the link point toward the person (m/s), stopping time T_s (s) and
-stopping distance S_s (m). Every model also inverts the ISO/TS 15066 law: the largest
-speed v with v_h (t_r + T_s(v)) + v t_r + S_s(v) + c + z_d + z_r <= separation.
+SI units: speeds (m/s), stopping time T_s (s), stopping distance S_s (m). `time_s` and
+`distance_m` are those of a point moving at the speed given; as the robot stops along
+its path (the speed slider and UR's protective stops scale path time), every point halts
+at the same moment, so the robot's T_s is that of its fastest point and a slower point
+covers the share (its speed / the fastest speed) of the fastest point's distance.
+`max_speed` inverts the ISO/TS 15066 law for one point that stops on its own: the largest
+v with v_h (t_r + T_s(v)) + v t_r + S_s(v) + c + z_d + z_r <= separation. `max_fraction`
+inverts it for a robot scaled by a fraction f: the largest f with
+v_h (t_r + T_s(f P)) + f u t_r + (u / P) S_s(f P) + c + z_d + z_r <= separation, where u is
+the point's unscaled speed toward the person and P the robot's unscaled fastest-point speed.
 All functions work elementwise on arrays.
 """
 
@@ -19,6 +26,9 @@ from numpy.typing import ArrayLike, NDArray
 from safety.ssm import max_robot_speed
 
 F64 = NDArray[np.float64]
+
+_TINY = 1e-9  # m/s: speeds below this count as standing still
+_BISECTIONS = 40  # fraction resolution 2^-40
 
 
 def _f(x: ArrayLike) -> F64:
@@ -42,6 +52,36 @@ class StoppingModel(ABC):
         z_d: ArrayLike = 0.0, z_r: ArrayLike = 0.0,
     ) -> F64:
         """The largest speed (m/s, >= 0) keeping S_p <= separation (m)."""
+
+    def max_fraction(
+        self, *, separation: ArrayLike, v_h: ArrayLike, t_r: ArrayLike, c: ArrayLike,
+        z_d: ArrayLike, z_r: ArrayLike, point_speed: ArrayLike, peak_speed: ArrayLike,
+    ) -> F64:
+        """The largest speed factor f in [0, 1] keeping S_p <= separation (m) when the
+        whole robot stops along its path: `point_speed` u (m/s, > 0) is the unscaled speed
+        of the point toward the person, `peak_speed` P (m/s) the robot's unscaled fastest
+        point (u <= P). Default: bisection on f (the law is monotone in f)."""
+        sep, u = _f(separation), _f(point_speed)
+        share = np.clip(u / np.maximum(_f(peak_speed), _TINY), 0.0, 1.0)
+        peak = np.maximum(_f(peak_speed), u)
+        rest = sep - _f(v_h) * _f(t_r) - _f(c) - _f(z_d) - _f(z_r)
+
+        def excess(f: F64) -> F64:
+            w = f * peak
+            out: F64 = (_f(v_h) * self.time_s(w) + f * u * _f(t_r)
+                        + share * self.distance_m(w) - rest)
+            return out
+
+        shape = np.broadcast_shapes(sep.shape, u.shape, rest.shape, share.shape)
+        lo, hi = np.zeros(shape), np.ones(shape)
+        full = excess(hi) <= 0.0
+        for _ in range(_BISECTIONS):
+            mid = 0.5 * (lo + hi)
+            ok = excess(mid) <= 0.0
+            lo = np.where(ok, mid, lo)
+            hi = np.where(ok, hi, mid)
+        out: F64 = np.where(full, 1.0, np.where(rest > 0.0, lo, 0.0))
+        return out
 
 
 @dataclass(frozen=True)
@@ -70,6 +110,19 @@ class ConstantDeceleration(StoppingModel):
     ) -> F64:
         return max_robot_speed(separation=separation, v_h=v_h, t_r=t_r,
                                a_stop=self.deceleration_m_s2, c=c, z_d=z_d, z_r=z_r)
+
+    def max_fraction(
+        self, *, separation: ArrayLike, v_h: ArrayLike, t_r: ArrayLike, c: ArrayLike,
+        z_d: ArrayLike, z_r: ArrayLike, point_speed: ArrayLike, peak_speed: ArrayLike,
+    ) -> F64:
+        """Closed form: the point decelerates at a u / P (it stops when the fastest point
+        does), so v_max = max_robot_speed(a_stop = a u / P) and f = v_max / u."""
+        u = np.maximum(_f(point_speed), _TINY)
+        share = np.clip(u / np.maximum(_f(peak_speed), u), _TINY, 1.0)
+        v = max_robot_speed(separation=separation, v_h=v_h, t_r=t_r,
+                            a_stop=self.deceleration_m_s2 * share, c=c, z_d=z_d, z_r=z_r)
+        out: F64 = np.clip(v / u, 0.0, 1.0)
+        return out
 
 
 @dataclass(frozen=True)

@@ -99,9 +99,7 @@ class SimRobot:
         if self.robot_mode != int(RobotMode.RUNNING):
             target = 0.0
         if target < self.speed_scale:
-            # fastest point brakes at stop_decel: d(scale)/dt = -a / v_peak_unscaled
-            rate = self.stop_decel_m_s2 / max(self._peak_point_speed, 1e-3)
-            self.speed_scale = max(target, self.speed_scale - rate * dt_s)
+            self.speed_scale = max(target, self.speed_scale - self._brake_rate_per_s * dt_s)
         else:
             self.speed_scale = min(target, self.speed_scale + self.ramp_up_per_s * dt_s)
         before = int(self.tau_s // self.cycle_time_s)
@@ -148,6 +146,17 @@ class SimRobot:
 
     def capsules_at(self, q_rad: np.ndarray) -> Capsules:
         return link_capsules(self.dh, q_rad, self.t_cell_base, self.tool)
+
+    @property
+    def _brake_rate_per_s(self) -> float:
+        """How fast the speed scale falls when braking (1/s): the fastest point brakes at
+        stop_decel, d(scale)/dt = -a / v_peak_unscaled, so every point halts together."""
+        return self.stop_decel_m_s2 / max(self._peak_point_speed, 1e-3)
+
+    @property
+    def stopping_time_s(self) -> float:
+        """How long a stop from now takes (s), from the current speed scale."""
+        return float(self.speed_scale / self._brake_rate_per_s)
 
     @property
     def moving(self) -> bool:

@@ -3,8 +3,10 @@
 For every person and robot link, from the world's true geometry and true speeds:
 separation S (surface to surface), the speeds toward each other along the line of
 closest points (v_h of the person, v_r of the link point), and the true protective
-distance S_p = v_h (T_r + T_s) + v_r T_r + S_s with T_s = v_r / a, S_s = v_r^2 / (2a),
-C = Z_d = Z_r = 0. A step is a *violation* when some link moves toward a person
+distance S_p = v_h (T_r + T_s) + v_r T_r + S_s with C = Z_d = Z_r = 0, where T_s is the
+simulated robot's own stopping time from now (it brakes along its path, every point
+halting together: `SimRobot.stopping_time_s`) and S_s = v_r T_s / 2 (each point's speed
+falls linearly to 0). A step is a *violation* when some link moves toward a person
 (v_r > 1 mm/s) while S < S_p; a *collision* when S <= 0 while the robot moves.
 """
 
@@ -39,7 +41,6 @@ class TruthMonitor:
     """Accumulates the ground-truth metrics over a run (call `observe` every world step)."""
 
     reaction_time_s: float
-    decel_m_s2: float
     violations: int = 0
     collisions: int = 0
     steps: int = 0
@@ -49,7 +50,7 @@ class TruthMonitor:
     record_every: int = 1
 
     def observe(self, world: World, dt_s: float) -> TruthSample:
-        s = judge(world, self.reaction_time_s, self.decel_m_s2)
+        s = judge(world, self.reaction_time_s)
         self.steps += 1
         self.violations += int(s.violation)
         self.collisions += int(s.collision)
@@ -81,7 +82,7 @@ def _person_segments(people: list[TruePerson]) -> tuple[np.ndarray, np.ndarray, 
     return np.array(a_l), np.array(b_l), np.array(radii), np.array(owner), vel
 
 
-def judge(world: World, reaction_time_s: float, decel_m_s2: float) -> TruthSample:
+def judge(world: World, reaction_time_s: float) -> TruthSample:
     """The true SSM situation of `world` now."""
     robot = world.robot
     moving = robot.moving
@@ -101,9 +102,8 @@ def judge(world: World, reaction_time_s: float, decel_m_s2: float) -> TruthSampl
     v_r = np.einsum("mlk,mlk->ml", v_link, u)
     v_h = np.maximum(0.0, -np.einsum("mk,mlk->ml", pvel, u))
     v_r_pos = np.maximum(v_r, 0.0)
-    t_s = v_r_pos / decel_m_s2
-    s_p = v_h * (reaction_time_s + t_s) + v_r_pos * reaction_time_s + v_r_pos**2 / (
-        2 * decel_m_s2)
+    t_s = robot.stopping_time_s
+    s_p = v_h * (reaction_time_s + t_s) + v_r_pos * (reaction_time_s + 0.5 * t_s)
     margin = sep - s_p
     toward = v_r > MOVING_M_S
     violation = bool(np.any(toward & (margin < 0)))

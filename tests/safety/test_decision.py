@@ -509,3 +509,17 @@ def test_paused_robot_near_the_base_uses_what_the_joints_allow_there() -> None:
     slow_joints = replace(P, max_joint_speed_rad_s=(0.1,) * 6)
     d2 = decide(RUNNING, snap((near_base,), rob=rob), NOW, slow_joints)
     assert d2.detail["ssm"]["v_r_unscaled"] < ssm["v_r_unscaled"]
+
+
+def test_stopping_time_is_the_robots_not_the_pairs() -> None:
+    # A person near the slowly moving upper arm while the flange moves fast: the arm needs
+    # the whole robot's stop (fastest point at 3 m/s^2), and the person walks on meanwhile.
+    near_shoulder = person(x=-0.2, y=-1.3)
+    d = decide(RUNNING, snap((near_shoulder,)), NOW, P)
+    ssm = d.detail["ssm"]
+    assert ssm["peak_unscaled"] > 1.5  # flange at about 1.7 m/s
+    assert ssm["v_r"] < 0.6 * ssm["peak_unscaled"]  # the limiting point is slower
+    assert ssm["T_s"] == pytest.approx(ssm["peak_unscaled"] / 3.0, rel=1e-6)
+    assert ssm["S_h"] == pytest.approx(ssm["v_h"] * (ssm["t_r"] + ssm["T_s"]), rel=1e-6)
+    # its share of the fastest point's stopping distance
+    assert ssm["S_s"] == pytest.approx(ssm["v_r"] * ssm["T_s"] / 2.0, rel=1e-6)

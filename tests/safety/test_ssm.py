@@ -14,7 +14,7 @@ from safety.ssm import (
     max_robot_speed,
     protective_separation_distance,
 )
-from safety.stopping import ConstantDeceleration, StoppingTable
+from safety.stopping import ConstantDeceleration, StoppingModel, StoppingTable
 
 # --- the issue's test vectors (keep them) -------------------------------------------
 
@@ -195,3 +195,58 @@ def test_table_max_speed_vectorised_shape() -> None:
 def test_table_rejects_bad_tables(kwargs: dict, text: str) -> None:  # type: ignore[type-arg]
     with pytest.raises(ValueError, match=text):
         StoppingTable(**kwargs)
+
+
+# ---------------------------------------------------------------- the robot stops as one
+
+def _sp_scaled(m: StoppingModel, f: float, *, u: float, peak: float, v_h: float, t_r: float,
+               c: float, z_d: float) -> float:
+    """S_p when the robot runs at fraction f and stops along its path: the robot's T_s at
+    its fastest point f*peak, the point's share u/peak of that point's distance."""
+    w = f * peak
+    return float(v_h * (t_r + m.time_s(w)) + f * u * t_r + (u / peak) * m.distance_m(w)
+                 + c + z_d)
+
+
+@settings(max_examples=60, deadline=None)
+@given(sep=st.floats(0.5, 5.0), v_h=st.floats(0.0, 2.0), t_r=st.floats(0.01, 0.3),
+       u=st.floats(0.01, 2.0), extra=st.floats(0.0, 2.0),
+       model=st.sampled_from(["constant", "step", "linear"]))
+def test_max_fraction_puts_the_robot_on_the_protective_distance(
+        sep: float, v_h: float, t_r: float, u: float, extra: float, model: str) -> None:
+    m: StoppingModel = (ConstantDeceleration(2.5) if model == "constant"
+                        else StoppingTable(**TABLE, interpolation=model))  # type: ignore[arg-type]
+    peak = u + extra
+    kw = dict(v_h=v_h, t_r=t_r, c=0.3, z_d=0.05)
+    f = float(m.max_fraction(separation=sep, z_r=0.0, point_speed=u, peak_speed=peak, **kw))
+    assert 0.0 <= f <= 1.0
+    if 0.0 < f < 1.0:
+        assert _sp_scaled(m, f, u=u, peak=peak, **kw) <= sep + 1e-6
+        assert _sp_scaled(m, min(f + 1e-4, 1.0), u=u, peak=peak, **kw) > sep - 1e-6
+    if f == 1.0:
+        assert _sp_scaled(m, 1.0, u=u, peak=peak, **kw) <= sep + 1e-6
+
+
+def test_max_fraction_closed_form_matches_the_bisection() -> None:
+    m = ConstantDeceleration(3.0)
+    rng = np.random.default_rng(4)
+    kw = dict(separation=rng.uniform(0.5, 4.0, 500), v_h=1.6, t_r=0.1, c=0.85, z_d=0.1,
+              z_r=0.001, point_speed=rng.uniform(0.01, 1.5, 500))
+    peak = kw["point_speed"] + rng.uniform(0.0, 1.5, 500)  # type: ignore[operator]
+    closed = m.max_fraction(peak_speed=peak, **kw)  # type: ignore[arg-type]
+    generic = StoppingModel.max_fraction(m, peak_speed=peak, **kw)  # type: ignore[arg-type]
+    assert np.allclose(closed, generic, atol=1e-6)
+
+
+def test_a_slow_point_of_a_fast_robot_is_limited_by_the_robot_stopping_time() -> None:
+    m = ConstantDeceleration(3.0)
+    kw = dict(separation=1.6, v_h=1.6, t_r=0.1, c=0.85, z_d=0.1, z_r=0.0, point_speed=0.15)
+    alone = float(m.max_fraction(peak_speed=0.15, **kw))  # the point stops on its own
+    in_robot = float(m.max_fraction(peak_speed=1.5, **kw))  # the tool moves at 1.5 m/s
+    assert alone == 1.0
+    # the person walks on for the whole stop of the arm (0.5 s at full speed): slow down
+    assert in_robot < 0.8
+    # and with equal speeds it is the single-point law
+    v = float(m.max_speed(separation=1.6, v_h=1.6, t_r=0.1, c=0.85, z_d=0.1))
+    same = float(m.max_fraction(**{**kw, "point_speed": 1.5}, peak_speed=1.5))
+    assert same == pytest.approx(min(v / 1.5, 1.0), rel=1e-9)
