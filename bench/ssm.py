@@ -19,7 +19,7 @@ import numpy as np
 
 from safety.decision import DecisionParams, MonitorState, decide
 from safety.ssm import max_robot_speed
-from safety.stopping import StoppingTable
+from safety.stopping import ConstantDeceleration, StoppingTable
 from safety.types import Health, Person, RobotState, Snapshot, SourceStatus
 
 PAIRS = 10_000
@@ -66,11 +66,23 @@ def main() -> int:
     ok = lo < TARGET_MS
     print(f"max_robot_speed, {PAIRS} pairs:       min {lo:.3f} ms  median {med:.3f} ms  "
           f"(target < {TARGET_MS:.1f} ms: {'ok' if ok else 'MISSED'})")
+    u = rng.uniform(0.01, 1.5, PAIRS)
+    cd = ConstantDeceleration(3.0)
+    lo, med = _time(lambda: cd.max_fraction(separation=sep, v_h=v_h, t_r=0.1, c=0.2, z_d=zd,
+                                            z_r=0.001, point_speed=u, peak_speed=1.8),
+                    repeat=50, number=20)
+    print(f"ConstantDeceleration.max_fraction, {PAIRS} pairs (robot stops as one): "
+          f"min {lo:.3f} ms  median {med:.3f} ms")
     table = StoppingTable((0.25, 0.5, 1.0, 1.5, 2.0), (0.12, 0.18, 0.28, 0.36, 0.45),
                           (0.02, 0.05, 0.15, 0.28, 0.45))
     lo, med = _time(lambda: table.max_speed(separation=sep, v_h=v_h, t_r=0.1, c=0.2, z_d=zd),
                     repeat=20, number=10)
     print(f"StoppingTable.max_speed, {PAIRS} pairs: min {lo:.3f} ms  median {med:.3f} ms")
+    lo, med = _time(lambda: table.max_fraction(separation=sep, v_h=v_h, t_r=0.1, c=0.2, z_d=zd,
+                                               z_r=0.001, point_speed=u, peak_speed=1.8),
+                    repeat=5, number=2)
+    print(f"StoppingTable.max_fraction, {PAIRS} pairs (bisection): min {lo:.3f} ms  "
+          f"median {med:.3f} ms")
     snap = _scene()
     params = DecisionParams(tool=(((0.0, 0.0, 0.0), (0.0, 0.0, 0.15), 0.06),))
     state = MonitorState(fraction=1.0, last_t_s=0.0, window=((0.0, 1.0),))
