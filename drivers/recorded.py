@@ -25,6 +25,7 @@ import json
 import logging
 import os
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -167,7 +168,32 @@ class _Pacer:
         return t if self.period_ns else now_ns
 
 
-class RecordedDepthSource(DepthSource):
+class _Playback:
+    """What both recorded sources share: the reader, the pacer, close and the due check."""
+
+    _reader: FrameReader | None
+    _pacer: _Pacer | None
+    _closed: bool
+    ended: bool
+    clock: Clock
+    where: Callable[[], str]  # from the Source base
+
+    def close(self) -> None:
+        if self._reader is not None:
+            self._reader.release()
+            self._reader = None
+        self._closed = True
+
+    def _due(self) -> tuple[FrameReader, _Pacer, int | None]:
+        """The reader, the pacer and the stamp of the frame due now (None: none due)."""
+        r, p = self._reader, self._pacer
+        if r is None or p is None:
+            raise DriverIOError(f"{self.where()}: read before open (or after close)")
+        t = p.due(self.clock())
+        return r, p, (None if self.ended else t)
+
+
+class RecordedDepthSource(_Playback, DepthSource):
     """Depth frames from a recording, through `DepthSource.check_image`.
 
     `url` as in the module docstring; `intrinsics` override the sidecar (one of them, or
@@ -213,19 +239,9 @@ class RecordedDepthSource(DepthSource):
         self.ended = False
         self._reset_stream()
 
-    def close(self) -> None:
-        if self._reader is not None:
-            self._reader.release()
-            self._reader = None
-        self._closed = True
-
     def _read_internal(self, timeout_s: float) -> Sample | None:
-        r, p = self._reader, self._pacer
-        if r is None or p is None:
-            raise DriverIOError(f"{self.where()}: read before open (or after close)")
-        now = self.clock()
-        t = p.due(now)
-        if t is None or self.ended:
+        r, p, t = self._due()
+        if t is None:
             return None
         img = r.read()
         if img is None and self.loop and p.k > 0:
@@ -247,7 +263,7 @@ class RecordedDepthSource(DepthSource):
         return self.check_image(fn, (t - p.t0_ns) / 1e6 + 1.0, img, t)
 
 
-class RecordedThermalSource(ThermalUvcSource):
+class RecordedThermalSource(_Playback, ThermalUvcSource):
     """Thermal frames from a recording, through `ThermalUvcSource.consume`.
 
     `radiometric` None: from the sidecar, else True for 16-bit and False for 8-bit
@@ -294,18 +310,9 @@ class RecordedThermalSource(ThermalUvcSource):
         self._last_counter = None
         self.freeze.reset()
 
-    def close(self) -> None:
-        if self._reader is not None:
-            self._reader.release()
-            self._reader = None
-        self._closed = True
-
     def _read_internal(self, timeout_s: float) -> Sample | None:
-        r, p = self._reader, self._pacer
-        if r is None or p is None:
-            raise DriverIOError(f"{self.where()}: read before open (or after close)")
-        t = p.due(self.clock())
-        if t is None or self.ended:
+        r, p, t = self._due()
+        if t is None:
             return None
         img: NDArray[Any] | None
         if self._first is not None:

@@ -58,6 +58,8 @@ from drivers.errors import (
     DriverUnavailableError,
 )
 from drivers.frame_checks import DeviceClock, FreezeDetector, check_stall
+from drivers.opencv_capture import import_cv2 as _import_cv2
+from drivers.opencv_capture import release_capture
 from drivers.source import Clock, Source
 from safety.rgb_types import RgbFrame
 from safety.types import Sample
@@ -71,12 +73,8 @@ DEVICE_CLOCK_WINDOW_NS = 10_000_000_000  # device stamps this close to monotonic
 
 
 def import_cv2() -> Any:
-    try:
-        import cv2
-    except ImportError as exc:  # pragma: no cover - the venv has it
-        raise DriverUnavailableError("rgb: OpenCV is not installed; install it with "
-                                     "`pip install opencv-python-headless`") from exc
-    return cv2
+    """`cv2`, or an error naming this driver."""
+    return _import_cv2("rgb")
 
 
 def parse_rgb_url(url: str) -> tuple[str, str]:
@@ -256,11 +254,7 @@ class RgbSource(Source):
 
     def close(self) -> None:
         cap, self._cap = self._cap, None
-        if cap is not None:
-            try:
-                cap.release()
-            except Exception as exc:  # pragma: no cover - OpenCV rarely fails here
-                log.debug("%s: release failed: %s", self.where(), exc)
+        release_capture(cap, self.where())
         super().close()
 
     # -- reading ---------------------------------------------------------------------------

@@ -39,6 +39,8 @@ from drivers.frame_checks import (
     check_stall,
     check_thermal_degc,
 )
+from drivers.opencv_capture import import_cv2 as _import_cv2
+from drivers.opencv_capture import release_capture
 from drivers.source import Clock, Source
 from safety.frames import (
     CENTIKELVIN_PER_K,
@@ -78,12 +80,8 @@ class Telemetry:
 
 
 def import_cv2() -> Any:
-    try:
-        import cv2
-    except ImportError as exc:  # pragma: no cover - the venv has it
-        raise DriverUnavailableError("thermal: OpenCV is not installed; install it with "
-                                     "`pip install opencv-python-headless`") from exc
-    return cv2
+    """`cv2`, or an error naming this driver."""
+    return _import_cv2("thermal")
 
 
 def open_v4l2_y16(device: str | int, width: int, height: int, read_timeout_ms: int,
@@ -178,11 +176,7 @@ class ThermalUvcSource(Source):
 
     def close(self) -> None:
         cap, self._cap = self._cap, None
-        if cap is not None:
-            try:
-                cap.release()
-            except Exception as exc:  # pragma: no cover - OpenCV rarely fails here
-                log.debug("%s: release failed: %s", self.where(), exc)
+        release_capture(cap, self.where())
         super().close()
 
     # -- reading ---------------------------------------------------------------------------
