@@ -22,6 +22,9 @@ publishes it (None or missing without people)::
     v_h           float        human speed toward the robot, m/s
     v_r           float        robot speed toward the person, m/s
     t_r           float        reaction time used, s
+    T_s           float        the robot's stopping time from now, s              (optional)
+    peak_unscaled float        the robot's fastest point at full speed, m/s       (optional)
+    v_h_monitored bool         v_h is the monitored bound v + k sigma_v           (optional)
     v_max         float        largest safe robot speed toward the person, m/s  (optional)
     fraction      float        speed fraction this pair allows                  (optional)
     term          str          the largest term of S_p                          (optional)
@@ -76,9 +79,10 @@ SSM_TERMS: tuple[tuple[tuple[str, ...], str, str], ...] = (
     (("v_h", "v_h_m_s"), "v_h (human speed)", "m/s"),
     (("v_r", "v_r_m_s"), "v_r (robot speed)", "m/s"),
     (("t_r", "T_r_s", "t_r_s"), "T_r (reaction time)", "s"),
-    (("t_s", "T_s_s", "t_s_s"), "T_s (stopping time)", "s"),
+    (("T_s", "t_s", "T_s_s", "t_s_s"), "T_s (robot stopping time)", "s"),
     (("v_max", "v_max_m_s"), "v_max (safe speed)", "m/s"),
     (("v_r_unscaled",), "v_r at full speed", "m/s"),
+    (("peak_unscaled",), "fastest point, full speed", "m/s"),
     (("stop_radius_m",), "stop radius (zones)", "m"),
     (("slow_radius_m",), "slow radius (zones)", "m"),
     (("fraction",), "fraction allowed", ""),
@@ -294,6 +298,10 @@ def ssm(v: ViewInput) -> View:
                                            "Z_d", "Z_r", "v_h", "v_r", "t_r"):
             continue  # optional term this producer does not publish
         lines.append(f"  {label:<26} {_num(d.get(key) if key else None, '.3f', unit)}")
+    if isinstance(d.get("v_h_monitored"), bool):
+        source = ("monitored: v + k*sigma_v" if d["v_h_monitored"]
+                  else "ISO 13855 (or a faster measured speed)")
+        lines.append(f"  {'v_h from':<26} {source}")
     sep, sp = d.get("separation_m"), d.get("S_p", d.get("S_p_m"))
     if _is_num(sep) and _is_num(sp):
         margin = float(sep) - float(sp)  # type: ignore[arg-type]

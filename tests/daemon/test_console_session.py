@@ -162,6 +162,17 @@ def test_ssm_shows_limiting_pair_and_every_term() -> None:
     assert "no SSM detail" in Rig(board_with(report())).run("ssm")
 
 
+def test_ssm_shows_the_robot_stopping_time_and_where_v_h_came_from() -> None:
+    ssm = {"person_id": 3, "link": "elbow", "separation_m": 1.4, "S_p": 1.3, "T_s": 0.42,
+           "peak_unscaled": 1.7, "v_h_monitored": True}
+    text = Rig(board_with(report(detail={"ssm": ssm}))).run("ssm")
+    assert "T_s (robot stopping time)" in text and "0.420 s" in text
+    assert "fastest point, full speed" in text and "1.700 m/s" in text
+    assert "monitored: v + k*sigma_v" in text
+    iso = Rig(board_with(report(detail={"ssm": {**ssm, "v_h_monitored": False}}))).run("ssm")
+    assert "ISO 13855" in iso
+
+
 def test_ssm_tolerates_missing_and_malformed_terms() -> None:
     board = board_with(report(detail={"ssm": {"link": "wrist", "S_p": "bad",
                                               "pairs": ["x", {"link": 3}]}}))
