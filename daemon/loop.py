@@ -42,6 +42,12 @@ from safety.types import (
 log = logging.getLogger(__name__)
 
 Perceive = Callable[[Sample, int], Sequence[Detection]]
+
+
+class PerceptionUnavailable(RuntimeError):
+    """A perceiver cannot judge this frame yet (e.g. no robot state to tell the arm from
+    a person): the source is FAULT with this reason until a frame perceives again, and the
+    loop logs it once per reason instead of with a traceback per frame."""
 """Turns one new sample into cell-frame detections (`now_ns` given for time-aware steps)."""
 
 
@@ -235,6 +241,11 @@ class SafetyLoop:
                 try:
                     detections.extend(src.perceive(sample, now_ns))
                     self._perception_error.pop(src.runner.name, None)
+                except PerceptionUnavailable as exc:
+                    what = f"perception unavailable: {exc}"
+                    if self._perception_error.get(src.runner.name) != what:
+                        log.warning('source "%s": %s', src.runner.name, what)
+                    self._perception_error[src.runner.name] = what
                 except Exception as exc:  # the source is FAULT until a frame perceives again
                     what = f"perception failed: {type(exc).__name__}: {exc}"
                     self._perception_error[src.runner.name] = what

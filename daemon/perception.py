@@ -20,6 +20,7 @@ import numpy as np
 
 from daemon.config.base import Area, Pose
 from daemon.config.perception import PerceptionConfig
+from daemon.loop import PerceptionUnavailable
 from daemon.perception_io import load_background
 from drivers.errors import ConfigError
 from safety.frames import DepthFrame, Intrinsics, ThermalFrame
@@ -94,9 +95,11 @@ class LoopPerceivers:
 
     - `thermal(sample, now_ns)` keeps the newest `ThermalFrame` and returns no detections;
     - `depth(sample, now_ns)` runs the runner on the `DepthFrame` with that thermal frame
-      and `robot_capsules(depth.t_ns)` (the arm at the depth frame's time; None when the
-      robot state is unknown: then the arm is not removed and shows up as a body, which
-      stops the robot - the safe side).
+      and `robot_capsules(depth.t_ns)` (the arm at the depth frame's time). While the robot
+      state is unknown (None) the arm cannot be told from a person, so the frame is not
+      perceived: `PerceptionUnavailable` makes the source FAULT (the robot stops; it has no
+      state anyway) instead of a phantom person at the arm that would coast on for seconds
+      after the state returns.
     """
 
     def __init__(self, runner: PerceptionRunner,
@@ -117,4 +120,8 @@ class LoopPerceivers:
             raise TypeError(f"depth perceiver: expected a DepthFrame, got "
                             f"{type(sample.payload).__name__}")
         frame = sample.payload
-        return self.runner.step(frame, self.thermal_frame, self.robot_capsules(frame.t_ns))
+        arm = self.robot_capsules(frame.t_ns)
+        if arm is None:
+            raise PerceptionUnavailable("no robot state yet: the arm cannot be told from a "
+                                        "person (check the robot link)")
+        return self.runner.step(frame, self.thermal_frame, arm)

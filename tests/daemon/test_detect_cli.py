@@ -298,6 +298,7 @@ def test_calibrate_robot_icp_corrects_a_disturbed_pose(tmp_path: Path,
 def test_loop_perceivers_feed_depth_with_the_newest_thermal_and_the_arm() -> None:
     from daemon.config.base import Pose
     from daemon.config.perception import PerceptionConfig
+    from daemon.loop import PerceptionUnavailable
     from daemon.perception import LoopPerceivers, PerceptionRunner
     from daemon.perception_io import pose_dict
     from safety.types import Category, Sample
@@ -320,5 +321,9 @@ def test_loop_perceivers_feed_depth_with_the_newest_thermal_and_the_arm() -> Non
     assert [d.category for d in dets] == [Category.PERSON]  # the arm removed, warm person
     with pytest.raises(TypeError, match="expected a DepthFrame"):
         lp.depth(Sample("depth0", 6, 2, thermal), 11)
+    # no robot state: the arm cannot be told from a person, so the frame is not perceived
+    blind = LoopPerceivers(run, lambda t_ns: None)
+    with pytest.raises(PerceptionUnavailable, match="no robot state"):
+        blind.depth(Sample("depth0", 7, 3, depth), 12)
     with pytest.raises(TypeError, match="expected a ThermalFrame"):
         lp.thermal(Sample("thermal0", 6, 2, depth), 11)

@@ -185,6 +185,31 @@ def test_exception_in_perception_counts_a_bad_frame(monkeypatch) -> None:
     cell.run_until_full_speed()
 
 
+def test_perception_unavailable_faults_the_source_and_logs_once(caplog) -> None:
+    from daemon.loop import PerceptionUnavailable
+
+    cell = Cell()
+    cell.run_until_full_speed()
+
+    def blind(sample, now_ns):
+        raise PerceptionUnavailable("no robot state yet")
+
+    good = cell.loop.sources[0].perceive
+    cell.loop.sources[0].perceive = blind
+    with caplog.at_level("WARNING", logger="daemon.loop"):
+        r1 = cell.step()
+        r2 = cell.step()
+    for r in (r1, r2):
+        assert r.command.fraction == 0.0
+        a = next(s for s in r.snapshot.sources if s.name == "a")
+        assert a.health is Health.FAULT and "perception unavailable: no robot state" in a.reason
+    said = [rec for rec in caplog.records
+            if rec.getMessage().startswith("source \"a\": perception unavailable")]
+    assert len(said) == 1 and said[0].exc_info is None  # once, without a traceback
+    cell.loop.sources[0].perceive = good
+    cell.run_until_full_speed()
+
+
 def test_robot_command_failure_does_not_crash_the_loop() -> None:
     cell = Cell()
 
