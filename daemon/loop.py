@@ -23,7 +23,7 @@ from daemon.status import CycleReport, Event, StatusBoard
 from drivers.robot_link import RobotLink
 from safety.cell_state import next_cell_state
 from safety.decision import Decision, DecisionParams, MonitorState, decide
-from safety.faults import ReasonCode
+from safety.faults import PerceptionUnavailable, ReasonCode
 from safety.freshness import SourceLimits, judge_source
 from safety.types import (
     CellState,
@@ -42,12 +42,6 @@ from safety.types import (
 log = logging.getLogger(__name__)
 
 Perceive = Callable[[Sample, int], Sequence[Detection]]
-
-
-class PerceptionUnavailable(RuntimeError):
-    """A perceiver cannot judge this frame yet (e.g. no robot state to tell the arm from
-    a person): the source is FAULT with this reason until a frame perceives again, and the
-    loop logs it once per reason instead of with a traceback per frame."""
 """Turns one new sample into cell-frame detections (`now_ns` given for time-aware steps)."""
 
 

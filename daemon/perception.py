@@ -20,9 +20,9 @@ import numpy as np
 
 from daemon.config.base import Area, Pose
 from daemon.config.perception import PerceptionConfig
-from daemon.loop import PerceptionUnavailable
 from daemon.perception_io import load_background
 from drivers.errors import ConfigError
+from safety.faults import PerceptionUnavailable
 from safety.frames import DepthFrame, Intrinsics, ThermalFrame
 from safety.perception.pipeline import DepthThermalPerception, FrameResult
 from safety.robot_model import Capsules

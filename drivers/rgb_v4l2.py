@@ -61,6 +61,7 @@ from drivers.frame_checks import DeviceClock, FreezeDetector, check_stall
 from drivers.opencv_capture import import_cv2 as _import_cv2
 from drivers.opencv_capture import release_capture
 from drivers.source import Clock, Source
+from safety.faults import PerceptionUnavailable
 from safety.rgb_types import RgbFrame
 from safety.types import Sample
 
@@ -544,15 +545,22 @@ def rgb_perceive(perception: Any, robot_capsules: Callable[[], Any] | None = Non
     """A loop `Perceive` (sample, now_ns) -> detections for an `RgbSource`'s samples.
 
     `perception` from `build_rgb_perception`; `robot_capsules()` returns the robot's link
-    capsules now as (a_m, b_m, radius_m) (cell frame) or None: the fallback detector then
-    ignores the arm's image area. The detections carry `image_box_px`.
+    capsules now as (a_m, b_m, radius_m) (cell frame), so the fallback detector ignores the
+    arm's image area; while it returns None (no robot state) the frame is not perceived
+    (`PerceptionUnavailable`: the arm could pass for a person). Without `robot_capsules`
+    the arm is never masked. The detections carry `image_box_px`.
     """
 
     def perceive(sample: Sample, now_ns: int) -> tuple[Any, ...]:
         frame = sample.payload
         if not isinstance(frame, RgbFrame):
             return ()
-        robot = robot_capsules() if robot_capsules is not None else None
+        robot = None
+        if robot_capsules is not None:
+            robot = robot_capsules()
+            if robot is None:
+                raise PerceptionUnavailable("no robot state yet: the arm cannot be masked "
+                                            "(check the robot link)")
         return tuple(perception.process(frame, robot).detections)
 
     return perceive

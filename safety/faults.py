@@ -30,3 +30,9 @@ class ReasonCode(enum.StrEnum):
     INTERNAL_ERROR = "INTERNAL_ERROR"  # an exception in the decision: stop
     ZONE_STOP = "ZONE_STOP"  # zones baseline: someone inside the stop radius
     ZONE_SLOW = "ZONE_SLOW"  # zones baseline: someone inside the slow radius
+
+
+class PerceptionUnavailable(RuntimeError):
+    """A perceiver cannot judge this frame yet (e.g. no robot state to tell the arm from a
+    person). The loop makes the source FAULT with this reason until a frame perceives again
+    and logs it once per reason, without a traceback."""

@@ -298,9 +298,9 @@ def test_calibrate_robot_icp_corrects_a_disturbed_pose(tmp_path: Path,
 def test_loop_perceivers_feed_depth_with_the_newest_thermal_and_the_arm() -> None:
     from daemon.config.base import Pose
     from daemon.config.perception import PerceptionConfig
-    from daemon.loop import PerceptionUnavailable
     from daemon.perception import LoopPerceivers, PerceptionRunner
     from daemon.perception_io import pose_dict
+    from safety.faults import PerceptionUnavailable
     from safety.types import Category, Sample
     from tests.safety.perception_support import frames, robot_capsules
 

@@ -186,7 +186,7 @@ def test_exception_in_perception_counts_a_bad_frame(monkeypatch) -> None:
 
 
 def test_perception_unavailable_faults_the_source_and_logs_once(caplog) -> None:
-    from daemon.loop import PerceptionUnavailable
+    from safety.faults import PerceptionUnavailable
 
     cell = Cell()
     cell.run_until_full_speed()

@@ -680,6 +680,7 @@ def test_simulated_cell_chain_locates_the_walker_and_ignores_the_arm() -> None:
 
 def test_rgb_perceive_adapter_feeds_frames_and_robot_to_perception() -> None:
     from drivers.rgb_v4l2 import rgb_perceive
+    from safety.faults import PerceptionUnavailable
     from safety.types import Sample
 
     calls = []
@@ -694,6 +695,13 @@ def test_rgb_perceive_adapter_feeds_frames_and_robot_to_perception() -> None:
     assert perceive(Sample("rgb0", 5, 1, rgb), 6) == ("d",)
     assert perceive(Sample("rgb0", 5, 2, "not a frame"), 6) == ()
     assert calls == [(1, "caps")]
+    # no robot state: the arm could pass for a person, so the frame is not perceived
+    blind = rgb_perceive(Fake(), lambda: None)
+    with pytest.raises(PerceptionUnavailable, match="no robot state"):
+        blind(Sample("rgb0", 5, 3, rgb), 6)
+    assert calls == [(1, "caps")]
+    # without a robot at all (no capsules function) the frame is perceived unmasked
+    assert rgb_perceive(Fake())(Sample("rgb0", 5, 4, rgb), 6) == ("d",)
 
 
 def test_fov_model_fitted_from_calibration_points_in_the_cell_frame() -> None:
