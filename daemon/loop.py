@@ -252,9 +252,12 @@ class SafetyLoop:
                 "errors": {"seq_errors": c.seq_errors, "io_errors": c.io_errors,
                            "reopens": c.reopens, **c.by_reason},
                 "last_error": c.last_error}
+            # A sample may arrive while this cycle runs (after `now_ns` was read, e.g. during
+            # another source's perception): judge it against the clock now, so it is not
+            # taken for a future timestamp; ages only grow by that.
             statuses.append(judge_source(
                 src.runner.name, src.kind, src.limits,
-                None if newest is None else newest.t_ns, now_ns,
+                None if newest is None else newest.t_ns, max(now_ns, self.clock()),
                 bad_in_row=c.bad_in_row, bad_frames=c.bad_frames, samples=c.samples,
                 device_fault=fault))
         if self.counters.consecutive_overruns >= self.max_consecutive_overruns:

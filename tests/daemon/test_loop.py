@@ -97,6 +97,31 @@ def test_future_timestamps_fault_the_source() -> None:
     assert "future" in next(s for s in r.snapshot.sources if s.name == "a").reason
 
 
+def test_a_sample_arriving_during_the_cycle_is_not_from_the_future() -> None:
+    # Source b's frame arrives while source a is perceived (after the cycle read `now`):
+    # stamped 8 ms after `now`, but not after the clock when b is judged.
+    cell = Cell()
+    cell.run_until_full_speed()
+    cell.clock.now += PERIOD
+    start = cell.clock.now
+    good = cell.loop.sources[0].perceive
+
+    def slow_perception(sample, now_ns):
+        cell.clock.now += 8_000_000
+        cell.src["b"].push_empty()
+        cell.runners[1].pump(cell.clock.now)
+        return good(sample, now_ns)
+
+    cell.loop.sources[0].perceive = slow_perception
+    cell.src["a"].push_empty()
+    cell.runners[0].pump(cell.clock.now)
+    r = cell.loop.cycle(start)
+    b = next(s for s in r.snapshot.sources if s.name == "b")
+    assert b.health is Health.OK, b.reason
+    assert r.command.fraction > 0.0
+    cell.loop.sources[0].perceive = good
+
+
 def test_optional_source_down_does_not_stop_but_degrades() -> None:
     cell = Cell()
     cell.run_until_full_speed()
