@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+
 import pytest
 
 import safety.decision
@@ -104,22 +106,21 @@ def test_a_sample_arriving_during_the_cycle_is_not_from_the_future() -> None:
     cell.run_until_full_speed()
     cell.clock.now += PERIOD
     start = cell.clock.now
-    good = cell.loop.sources[0].perceive
+    own = cell.loop.sources[0].perceive
 
-    def slow_perception(sample, now_ns):
+    def slow_perception(sample, now_ns):  # type: ignore[no-untyped-def]
         cell.clock.now += 8_000_000
         cell.src["b"].push_empty()
         cell.runners[1].pump(cell.clock.now)
-        return good(sample, now_ns)
+        return own(sample, now_ns)
 
-    cell.loop.sources[0].perceive = slow_perception
-    cell.src["a"].push_empty()
-    cell.runners[0].pump(cell.clock.now)
-    r = cell.loop.cycle(start)
+    with perceiving(cell, slow_perception):
+        cell.src["a"].push_empty()
+        cell.runners[0].pump(cell.clock.now)
+        r = cell.loop.cycle(start)
     b = next(s for s in r.snapshot.sources if s.name == "b")
     assert b.health is Health.OK, b.reason
     assert r.command.fraction > 0.0
-    cell.loop.sources[0].perceive = good
 
 
 def test_optional_source_down_does_not_stop_but_degrades() -> None:
@@ -190,6 +191,17 @@ def test_exception_in_the_decision_stops_and_resets_state(monkeypatch) -> None:
     assert cell.step().command.fraction == 0.0  # back from the initial state: delay again
 
 
+@contextlib.contextmanager
+def perceiving(cell: Cell, perceive):  # type: ignore[no-untyped-def]
+    """Source a perceives with `perceive` inside the block (its own perceiver after)."""
+    good = cell.loop.sources[0].perceive
+    cell.loop.sources[0].perceive = perceive
+    try:
+        yield good
+    finally:
+        cell.loop.sources[0].perceive = good
+
+
 def test_exception_in_perception_counts_a_bad_frame(monkeypatch) -> None:
     cell = Cell()
     cell.run_until_full_speed()
@@ -197,16 +209,14 @@ def test_exception_in_perception_counts_a_bad_frame(monkeypatch) -> None:
     def bad(sample, now_ns):
         raise ValueError("bad payload")
 
-    good = cell.loop.sources[0].perceive
-    cell.loop.sources[0].perceive = bad
-    r = cell.step()
-    assert cell.src["a"].counters.by_reason.get("perception_error") == 1
-    assert r.command.fraction == 0.0  # a source whose frames cannot be perceived is FAULT
-    a = next(s for s in r.snapshot.sources if s.name == "a")
-    assert a.health is Health.FAULT and "perception failed: ValueError" in a.reason
-    r = cell.step(feed=("b",))
-    assert r.command.fraction == 0.0  # stays faulted until a frame perceives again
-    cell.loop.sources[0].perceive = good
+    with perceiving(cell, bad):
+        r = cell.step()
+        assert cell.src["a"].counters.by_reason.get("perception_error") == 1
+        assert r.command.fraction == 0.0  # a source whose frames cannot be perceived: FAULT
+        a = next(s for s in r.snapshot.sources if s.name == "a")
+        assert a.health is Health.FAULT and "perception failed: ValueError" in a.reason
+        r = cell.step(feed=("b",))
+        assert r.command.fraction == 0.0  # stays faulted until a frame perceives again
     cell.run_until_full_speed()
 
 
@@ -219,9 +229,7 @@ def test_perception_unavailable_faults_the_source_and_logs_once(caplog) -> None:
     def blind(sample, now_ns):
         raise PerceptionUnavailable("no robot state yet")
 
-    good = cell.loop.sources[0].perceive
-    cell.loop.sources[0].perceive = blind
-    with caplog.at_level("WARNING", logger="daemon.loop"):
+    with perceiving(cell, blind), caplog.at_level("WARNING", logger="daemon.loop"):
         r1 = cell.step()
         r2 = cell.step()
     for r in (r1, r2):
@@ -231,7 +239,6 @@ def test_perception_unavailable_faults_the_source_and_logs_once(caplog) -> None:
     said = [rec for rec in caplog.records
             if rec.getMessage().startswith("source \"a\": perception unavailable")]
     assert len(said) == 1 and said[0].exc_info is None  # once, without a traceback
-    cell.loop.sources[0].perceive = good
     cell.run_until_full_speed()
 
 
