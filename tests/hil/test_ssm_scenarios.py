@@ -30,6 +30,19 @@ def test_runner_is_kept_safe_by_the_full_law() -> None:
     assert "run-approach" in table([m])
 
 
+def test_monitored_human_speed_keeps_a_turning_person_safe() -> None:
+    # The worst case for a measured, directed speed: walking past, then straight at the
+    # robot (the tracker's velocity lags the turn). A low floor, so the bound does the work.
+    sets = ("safety.use_measured_human_speed=true", "safety.measured_human_speed_floor_m_s=0.5")
+    cfg, sc = str(CONFIG_DIR / "sim-oracle.yaml"), str(SCENARIO_DIR / "turn_toward_robot.yaml")
+    mon = run_one(cfg, sc, "cellguard", sets)
+    iso = run_one(cfg, sc, "cellguard")
+    assert mon["violations"] == 0 and mon["collisions"] == 0
+    assert mon["robot_cycles_completed"] >= 1
+    # the monitored speed is in use: the robot is allowed to run faster than under ISO
+    assert mon["mean_speed_fraction"] > iso["mean_speed_fraction"]
+
+
 def test_table_checks_name_what_failed() -> None:
     rows = [{"scenario": "x", "strategy": s, "violations": v, "collisions": 0,
              "robot_cycles_completed": c, "mean_speed_fraction": 0.5,
