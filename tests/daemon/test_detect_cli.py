@@ -14,6 +14,7 @@ import yaml
 
 from daemon.cli import main
 from daemon.perception_io import StreamCalib, load_calib
+from drivers.sim.perception_dataset import make_kit
 from drivers.sim.perception_scenes import DEFAULT_RIG, make_rig
 from drivers.sim.render_depth import Capsule, DepthRenderer, Scene, owner_image
 from drivers.sim.render_thermal import ThermalRenderer
@@ -32,10 +33,13 @@ def write_calib(path: Path, t_cell_thermal: np.ndarray | None = None) -> Path:
 
 
 def record(tmp: Path, s: Scene, n: int) -> tuple[Path, Path, np.ndarray]:
-    """n frames of a static scene as depth/ and thermal/ PNG directories; owner image."""
+    """n frames of a static scene as depth/ and thermal/ PNG directories; owner image.
+
+    Fresh renderers (seeded) each time: the shared `kit()` renderers' noise depends on
+    which tests ran before, and so would these frames."""
     (tmp / "depth").mkdir(parents=True, exist_ok=True)
     (tmp / "thermal").mkdir(parents=True, exist_ok=True)
-    k = kit()
+    k = make_kit(DEFAULT_RIG, seed=5)
     owners = None
     for i in range(n):
         raw, hits = k.depth.render_scene(s)
