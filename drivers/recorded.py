@@ -34,8 +34,9 @@ from numpy.typing import NDArray
 from drivers.depth_realsense import DepthSource
 from drivers.errors import DriverIOError, DriverUnavailableError
 from drivers.frame_checks import DepthPlausibility, ThermalPlausibility
+from drivers.opencv_capture import import_cv2
 from drivers.source import Clock
-from drivers.thermal_uvc import ThermalUvcSource, import_cv2
+from drivers.thermal_uvc import ThermalUvcSource
 from safety.frames import Intrinsics
 from safety.types import Sample
 
@@ -57,7 +58,7 @@ class FrameReader:
     """
 
     def __init__(self, url: str) -> None:
-        self.cv2 = import_cv2()
+        self.cv2 = import_cv2("recorded")
         self.path = path_of(url)
         self.files: list[str] = []
         self._cap: Any = None

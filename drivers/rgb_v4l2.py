@@ -58,8 +58,7 @@ from drivers.errors import (
     DriverUnavailableError,
 )
 from drivers.frame_checks import DeviceClock, FreezeDetector, check_stall
-from drivers.opencv_capture import import_cv2 as _import_cv2
-from drivers.opencv_capture import release_capture
+from drivers.opencv_capture import CaptureOwner, import_cv2
 from drivers.source import Clock, Source
 from safety.faults import PerceptionUnavailable
 from safety.rgb_types import RgbFrame
@@ -71,11 +70,6 @@ FOURCCS = ("MJPG", "YUYV")
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".ppm")
 VIDEO_SUFFIXES = (".mkv", ".mp4", ".avi", ".mov", ".nut", ".webm")
 DEVICE_CLOCK_WINDOW_NS = 10_000_000_000  # device stamps this close to monotonic: kernel time
-
-
-def import_cv2() -> Any:
-    """`cv2`, or an error naming this driver."""
-    return _import_cv2("rgb")
 
 
 def parse_rgb_url(url: str) -> tuple[str, str]:
@@ -103,7 +97,7 @@ def _first_image(directory: str) -> str:
 def open_recording(path: str) -> tuple[Any, bool]:
     """(capture, is_video) for a recording path (video file, image directory or %d
     pattern). Raises DriverUnavailableError when it is missing or OpenCV cannot open it."""
-    cv2 = import_cv2()
+    cv2 = import_cv2("rgb")
     if os.path.isdir(path):
         cap = cv2.VideoCapture(_first_image(path), cv2.CAP_IMAGES)
         video = False
@@ -130,7 +124,7 @@ def open_v4l2(device: str, fourcc: str, width: int, height: int, fps: float,
 
     Raises DriverUnavailableError when the device is missing or refuses the frame size.
     """
-    cv2 = import_cv2()
+    cv2 = import_cv2("rgb")
     dev: str | int = int(device) if device.isdigit() else device
     if isinstance(dev, str) and not os.path.exists(dev):
         raise DriverUnavailableError(f"rgb: V4L2 device {dev!r} does not exist; plug the "
@@ -163,7 +157,7 @@ def open_v4l2(device: str, fourcc: str, width: int, height: int, fps: float,
     return cap
 
 
-class RgbSource(Source):
+class RgbSource(CaptureOwner, Source):
     """An RGB camera (V4L2, recording or stand-in) as `Sample`s of `RgbFrame`.
 
     `url` see the module docstring; `fourcc` MJPG | YUYV; `width` x `height` pixels and
@@ -230,7 +224,7 @@ class RgbSource(Source):
     # -- open / close ----------------------------------------------------------------------
     def open(self) -> None:
         """Open the device or recording. Raises DriverUnavailableError when it cannot."""
-        cv2 = import_cv2()
+        cv2 = import_cv2("rgb")
         if self._capture_factory is not None:
             self._cap = self._capture_factory()
             if self.live:  # the same settings as a V4L2 device gets
@@ -253,19 +247,13 @@ class RgbSource(Source):
         self._last_frame_ns = self._t0_ns = self.clock()
         self._k = 0
 
-    def close(self) -> None:
-        cap, self._cap = self._cap, None
-        release_capture(cap, self.where())
-        super().close()
-
     # -- reading ---------------------------------------------------------------------------
     def _read_internal(self, timeout_s: float) -> Sample | None:
-        if self._cap is None:
-            raise DriverIOError(f"{self.where()}: read before open (or after close)")
+        self._open_capture()
         return self._read_live() if self.live else self._read_recording()
 
     def _device_ms(self) -> float | None:
-        cv2 = import_cv2()
+        cv2 = import_cv2("rgb")
         try:
             ms = float(self._cap.get(cv2.CAP_PROP_POS_MSEC))
         except Exception:  # a capture without the property

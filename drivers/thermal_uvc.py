@@ -39,8 +39,7 @@ from drivers.frame_checks import (
     check_stall,
     check_thermal_degc,
 )
-from drivers.opencv_capture import import_cv2 as _import_cv2
-from drivers.opencv_capture import release_capture
+from drivers.opencv_capture import CaptureOwner, import_cv2
 from drivers.source import Clock, Source
 from safety.frames import (
     CENTIKELVIN_PER_K,
@@ -79,18 +78,13 @@ class Telemetry:
         return Telemetry(status, counter)
 
 
-def import_cv2() -> Any:
-    """`cv2`, or an error naming this driver."""
-    return _import_cv2("thermal")
-
-
 def open_v4l2_y16(device: str | int, width: int, height: int, read_timeout_ms: int,
                   name: str = "thermal0") -> Any:
     """A `cv2.VideoCapture` on `device` set to raw Y16 (FOURCC first, then CONVERT_RGB).
 
     `name` is the sensor's config key (for the error message).
     """
-    cv2 = import_cv2()
+    cv2 = import_cv2("thermal")
     dev: str | int = int(device) if isinstance(device, str) and device.isdigit() else device
     cap = cv2.VideoCapture(dev, cv2.CAP_V4L2)
     if not cap.isOpened():
@@ -107,7 +101,7 @@ def open_v4l2_y16(device: str | int, width: int, height: int, read_timeout_ms: i
     return cap
 
 
-class ThermalUvcSource(Source):
+class ThermalUvcSource(CaptureOwner, Source):
     """A UVC Y16 thermal camera as `Sample`s whose payload is a `ThermalFrame`.
 
     `device` a V4L2 path or index; `width` x `height` the image (without telemetry rows);
@@ -174,16 +168,9 @@ class ThermalUvcSource(Source):
         self._last_frame_ns = self.clock()
         self.freeze.reset()
 
-    def close(self) -> None:
-        cap, self._cap = self._cap, None
-        release_capture(cap, self.where())
-        super().close()
-
     # -- reading ---------------------------------------------------------------------------
     def _read_internal(self, timeout_s: float) -> Sample | None:
-        if self._cap is None:
-            raise DriverIOError(f"{self.where()}: read before open (or after close)")
-        ok, image = self._cap.read()
+        ok, image = self._open_capture().read()
         now = self.clock()
         if not ok or image is None:
             check_stall(self.where(), self._last_frame_ns, now, self.stall_timeout_s)
@@ -197,7 +184,7 @@ class ThermalUvcSource(Source):
         if not self.use_buffer_time:
             return arrival_ns
         try:
-            ms = float(self._cap.get(import_cv2().CAP_PROP_POS_MSEC))
+            ms = float(self._cap.get(import_cv2("thermal").CAP_PROP_POS_MSEC))
         except (AttributeError, TypeError, ValueError):
             return arrival_ns
         t = int(ms * 1e6)

@@ -35,7 +35,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from drivers.errors import DriverUnavailableError
-from drivers.rgb_v4l2 import RgbSource, build_rgb_source, import_cv2
+from drivers.opencv_capture import import_cv2
+from drivers.rgb_v4l2 import RgbSource, build_rgb_source
 from drivers.sim.fault_follow import active_fault, check_fault_kind
 from drivers.sim.render_depth import (
     F64,
@@ -273,7 +274,7 @@ def person_boxes(scene: Scene, hits: Hits, min_pixels: int = 30
 def write_video(path: str, frames: Iterable[U8], fps: float, fourcc: str = "MJPG") -> int:
     """Write BGR frames to a video file through OpenCV; returns the frame count.
     `fourcc` "MJPG" (lossy) or "FFV1" (lossless, .mkv). Raises OSError if unwritable."""
-    cv2 = import_cv2()
+    cv2 = import_cv2("rgb")
     writer = None
     n = 0
     try:
@@ -294,7 +295,7 @@ def write_video(path: str, frames: Iterable[U8], fps: float, fourcc: str = "MJPG
 def write_image_dir(directory: str, frames: Iterable[U8], pattern: str = "frame_%06d.png"
                     ) -> int:
     """Write BGR frames as numbered images (`pattern` % 0, 1, ...); returns the count."""
-    cv2 = import_cv2()
+    cv2 = import_cv2("rgb")
     os.makedirs(directory, exist_ok=True)
     n = 0
     for f in frames:
@@ -328,7 +329,7 @@ class SimRgbCapture:
                  fps: float = 30.0, n_buffers: int = 4, stamps: bool = True,
                  stamp_offset_ns: int = 0, clock: Callable[[], int] = time.monotonic_ns,
                  name: str = "rgb0") -> None:
-        self.cv2 = import_cv2()
+        self.cv2 = import_cv2("rgb")
         self.render = render
         self.width, self.height, self.fps = width, height, fps
         self.n_buffers = n_buffers
