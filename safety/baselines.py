@@ -17,7 +17,7 @@ import numpy as np
 
 from safety.distance import person_axis, point_segment
 from safety.faults import ReasonCode
-from safety.law import Limit, PeopleArrays, evaluate_pairs, speed_factor, z_d
+from safety.law import Limit, PeopleArrays, evaluate_pairs, peak_unscaled, speed_factor, z_d
 from safety.params import DecisionParams
 from safety.robot_model import joint_origin_motion, reach_m
 from safety.ssm import protective_separation_distance
@@ -106,10 +106,8 @@ def link_origins_limit(
     robot_pt = np.broadcast_to(pos[None, :, :], person_pt.shape)
     v_pt = np.broadcast_to(vel[None, :, :], person_pt.shape)
     eff = speed_factor(robot, params)
-    peak = (params.max_link_speed_m_s if eff is None
-            else float(np.linalg.norm(vel, axis=1).max()) / eff)
     return evaluate_pairs(
         params=params, t_r=t_r, eff=eff, people=people,
         names=ORIGIN_NAMES, separation_m=sep, person_point_m=person_pt,
         robot_point_m=robot_pt, robot_point_v_m_s=v_pt, iso_human_speed=False,
-        peak_unscaled_m_s=peak)
+        peak_unscaled_m_s=peak_unscaled(vel, eff, params))

@@ -85,6 +85,15 @@ def speed_factor(robot: RobotState, params: DecisionParams) -> float | None:
     return eff
 
 
+def peak_unscaled(point_v_m_s: F64, eff: float | None, params: DecisionParams) -> float:
+    """The robot's fastest point at full speed (m/s): the fastest of `point_v_m_s` (N, 3,
+    measured) divided by the speed factor `eff`; `params.max_link_speed_m_s` while the
+    factor is unknown (None)."""
+    if eff is None:
+        return params.max_link_speed_m_s
+    return float(np.linalg.norm(point_v_m_s, axis=1).max()) / eff
+
+
 def z_d(sigma_m: F64, params: DecisionParams) -> F64:
     """Sensing uncertainty Z_d (m) per person: k sigma, not below the configured minimum."""
     out: F64 = np.maximum(params.sensing_k_sigma * sigma_m, params.sensing_uncertainty_min_m)
@@ -129,16 +138,15 @@ def evaluate_pairs(
     robot_point_v_m_s: F64,
     iso_human_speed: bool = True,
     stop_code: ReasonCode = ReasonCode.SSM_STOP,
+    peak_unscaled_m_s: float,
     v_unknown_m_s: F64 | None = None,
-    peak_unscaled_m_s: float | None = None,
 ) -> Limit:
     """Apply the law to K x L pairs (arrays (K, L) and (K, L, 3)).
 
     The robot stops along its path, so every point halts when its fastest point does:
     T_s is the robot's (`params.stopping` at the fastest point's speed) and a point covers
     its share of the fastest point's stopping distance. `peak_unscaled_m_s`: the robot's
-    fastest point at full speed (None: the largest unscaled pair speed, i.e. each
-    point stops on its own).
+    fastest point at full speed (`peak_unscaled`).
 
     T_r per person is max(`t_r`, age of the person's data + the command latency margin),
     so a held or late measurement widens the distance by what the person may have moved.
@@ -175,11 +183,9 @@ def evaluate_pairs(
     zr = params.robot_uncertainty_m
     approaching = v_r_unscaled > 0.0
     u_pair = np.where(approaching, v_r_unscaled, 1.0)
-    peak = (float(np.max(v_r_unscaled, initial=0.0)) if peak_unscaled_m_s is None
-            else float(peak_unscaled_m_s))
+    peak = float(peak_unscaled_m_s)
     law = params.stopping.max_fraction(separation=separation_m, v_h=v_h, t_r=tr, c=c, z_d=zd,
-                                       z_r=zr, point_speed=u_pair,
-                                       peak_speed=np.maximum(peak, u_pair))
+                                       z_r=zr, point_speed=u_pair, peak_speed=peak)
     v_max = law * u_pair  # the pair's speed toward the person at that fraction (m/s)
     frac = np.where(approaching, law, 1.0)
     too_close = separation_m < params.stop_distance_m
@@ -255,10 +261,8 @@ def cellguard_limit(
     if eff is None:  # paused: what each closest point could reach, capped at the worst case
         bound = motion.speed_bound(geom.robot_point_m, params.max_joint_speed_rad_s)
         v_unknown = np.minimum(bound, params.max_link_speed_m_s)
-        peak = params.max_link_speed_m_s
-    else:  # the fastest capsule end (every closest point is between two ends)
-        peak = float(max(np.linalg.norm(motion.va_m_s, axis=1).max(),
-                         np.linalg.norm(motion.vb_m_s, axis=1).max())) / eff
+    # the fastest capsule end (every closest point is between two ends)
+    peak = peak_unscaled(np.concatenate([motion.va_m_s, motion.vb_m_s]), eff, params)
     return evaluate_pairs(
         params=params, t_r=t_r, eff=eff, people=people,
         names=motion.capsules.names, separation_m=geom.separation_m,
