@@ -139,6 +139,20 @@ def bench_seek() -> None:
     src.close()
 
 
+def _bench_recording(url: str, label: str) -> None:
+    """Read a looping 30 fps depth recording frame by frame on a stepped clock."""
+    clock = Clock()
+    src = RecordedDepthSource("depth0", url, fps=30, loop=True, clock=clock)
+    src.open()
+
+    def read() -> None:
+        clock.t += 34_000_000
+        assert src.read(0.0) is not None
+
+    stats(label, timed(read, 120))
+    src.close()
+
+
 def bench_recorded_ffv1() -> None:
     with tempfile.TemporaryDirectory() as d:
         path = Path(d) / "depth.mkv"
@@ -148,32 +162,14 @@ def bench_recorded_ffv1() -> None:
         for f in depth_frames(60):
             w.write(f)
         w.release()
-        clock = Clock()
-        src = RecordedDepthSource("depth0", f"file://{path}", fps=30, loop=True, clock=clock)
-        src.open()
-
-        def read() -> None:
-            clock.t += 34_000_000
-            assert src.read(0.0) is not None
-
-        stats("recorded depth FFV1 640x480 16-bit: decode + checks", timed(read, 120))
-        src.close()
+        _bench_recording(f"file://{path}", "recorded depth FFV1 640x480 16-bit: decode + checks")
 
 
 def bench_recorded_png() -> None:
     with tempfile.TemporaryDirectory() as d:
         for i, f in enumerate(depth_frames(30)):
             cv2.imwrite(str(Path(d) / f"{i:04d}.png"), f)
-        clock = Clock()
-        src = RecordedDepthSource("depth0", f"file://{d}", fps=30, loop=True, clock=clock)
-        src.open()
-
-        def read() -> None:
-            clock.t += 34_000_000
-            assert src.read(0.0) is not None
-
-        stats("recorded depth PNG 640x480 16-bit: imread + checks", timed(read, 120))
-        src.close()
+        _bench_recording(f"file://{d}", "recorded depth PNG 640x480 16-bit: imread + checks")
 
 
 def main() -> int:
