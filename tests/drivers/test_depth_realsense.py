@@ -19,22 +19,18 @@ from drivers.errors import DriverIOError, DriverTimeoutError, DriverUnavailableE
 from drivers.frame_checks import DepthPlausibility, check_depth
 from drivers.sim.depth_device import SimDepthDevice
 from safety.frames import DepthFrame, Intrinsics
+from tests.drivers.support import StepClock
 
 W, H = 64, 48
 PERIOD_NS = 33_400_000  # a little over 1/30 s, so every tick is due
 
 
-class Clock:
-    def __init__(self) -> None:
-        self.t = 5_000_000_000
-
-    def __call__(self) -> int:
-        return self.t
+T0 = 5_000_000_000  # the clock's start, ns
 
 
 @pytest.fixture
-def clock() -> Clock:
-    return Clock()
+def clock() -> StepClock:
+    return StepClock(T0)
 
 
 @pytest.fixture
@@ -43,14 +39,14 @@ def intr() -> Intrinsics:
 
 
 @pytest.fixture
-def sim(clock: Clock, intr: Intrinsics) -> Iterator[SimDepthDevice]:
+def sim(clock: StepClock, intr: Intrinsics) -> Iterator[SimDepthDevice]:
     dev = SimDepthDevice("SN123", intr, fps=30, clock=clock)
     yield dev
     dev.close()
 
 
 @pytest.fixture
-def src(sim: SimDepthDevice, clock: Clock) -> Iterator[DepthSource]:
+def src(sim: SimDepthDevice, clock: StepClock) -> Iterator[DepthSource]:
     s = DepthSource("depth0", serial="SN123", width=W, height=H, fps=30, provider=sim,
                     clock=clock, max_frozen_frames=3, stall_timeout_s=1.0)
     s.open()
@@ -58,7 +54,7 @@ def src(sim: SimDepthDevice, clock: Clock) -> Iterator[DepthSource]:
     s.close()
 
 
-def step(sim: SimDepthDevice, src: DepthSource, clock: Clock, n: int = 1) -> list[DepthFrame]:
+def step(sim: SimDepthDevice, src: DepthSource, clock: StepClock, n: int = 1) -> list[DepthFrame]:
     out = []
     for _ in range(n):
         clock.t += PERIOD_NS
@@ -71,7 +67,7 @@ def step(sim: SimDepthDevice, src: DepthSource, clock: Clock, n: int = 1) -> lis
 
 
 def test_frames_carry_device_scale_intrinsics_and_increasing_stamps(
-        sim: SimDepthDevice, src: DepthSource, clock: Clock, intr: Intrinsics) -> None:
+        sim: SimDepthDevice, src: DepthSource, clock: StepClock, intr: Intrinsics) -> None:
     frames = step(sim, src, clock, 5)
     assert len(frames) == 5
     assert src.depth_scale_m == pytest.approx(0.001)
@@ -92,7 +88,7 @@ def test_frames_carry_device_scale_intrinsics_and_increasing_stamps(
     assert src.counters.samples == 5 and src.counters.bad_frames == 0
 
 
-def test_metres_scale_follows_the_device_depth_units(clock: Clock, intr: Intrinsics) -> None:
+def test_metres_scale_follows_the_device_depth_units(clock: StepClock, intr: Intrinsics) -> None:
     dev = SimDepthDevice("SN9", intr, clock=clock, depth_scale_m=0.0001)
     s = DepthSource("depth0", serial="SN9", width=W, height=H, provider=dev, clock=clock)
     try:
@@ -107,14 +103,14 @@ def test_metres_scale_follows_the_device_depth_units(clock: Clock, intr: Intrins
 
 
 def test_unknown_serial_names_it_and_the_connected_ones(sim: SimDepthDevice,
-                                                        clock: Clock) -> None:
+                                                        clock: StepClock) -> None:
     s = DepthSource("depth0", serial="NOPE", width=W, height=H, provider=sim, clock=clock)
     with pytest.raises(DriverUnavailableError, match=r'depth "depth0".*serial NOPE.*SN123'):
         s.open()
 
 
 def test_missing_profile_lists_what_the_camera_offers(sim: SimDepthDevice,
-                                                      clock: Clock) -> None:
+                                                      clock: StepClock) -> None:
     s = DepthSource("depth0", serial="SN123", width=1280, height=720, provider=sim,
                     clock=clock)
     with pytest.raises(DriverUnavailableError, match=r"1280x720@30.*offers 64x48@30 z16"):
@@ -122,7 +118,7 @@ def test_missing_profile_lists_what_the_camera_offers(sim: SimDepthDevice,
 
 
 def test_repeated_frame_numbers_are_frozen_then_device_fault(
-        sim: SimDepthDevice, src: DepthSource, clock: Clock) -> None:
+        sim: SimDepthDevice, src: DepthSource, clock: StepClock) -> None:
     step(sim, src, clock, 2)
     sim.set_fault("freeze")
     assert step(sim, src, clock, 2) == []
@@ -136,7 +132,7 @@ def test_repeated_frame_numbers_are_frozen_then_device_fault(
 
 
 def test_identical_images_with_new_frame_numbers_are_frozen(
-        sim: SimDepthDevice, src: DepthSource, clock: Clock) -> None:
+        sim: SimDepthDevice, src: DepthSource, clock: StepClock) -> None:
     step(sim, src, clock, 2)
     sim.set_fault("identical")
     assert step(sim, src, clock, 4) == []
@@ -150,7 +146,7 @@ def test_identical_images_with_new_frame_numbers_are_frozen(
     ("wrong_resolution", "wrong_resolution"),
 ])
 def test_implausible_frames_are_rejected_and_counted(
-        sim: SimDepthDevice, src: DepthSource, clock: Clock, fault: str, reason: str) -> None:
+        sim: SimDepthDevice, src: DepthSource, clock: StepClock, fault: str, reason: str) -> None:
     step(sim, src, clock, 1)
     sim.set_fault(fault)
     assert step(sim, src, clock, 2) == []
@@ -173,7 +169,7 @@ def test_in_range_noise_is_garbage() -> None:
 
 
 def test_device_timestamp_must_advance_and_gaps_count_as_dropped(
-        src: DepthSource, clock: Clock) -> None:
+        src: DepthSource, clock: StepClock) -> None:
     img = np.full((H, W), 1500, np.uint16)
     assert src.check_image(10, 100.0, img, clock.t) is not None
     img2 = img + 1
@@ -186,7 +182,7 @@ def test_device_timestamp_must_advance_and_gaps_count_as_dropped(
 
 
 def test_unplug_raises_then_reopen_waits_for_the_camera(
-        sim: SimDepthDevice, src: DepthSource, clock: Clock) -> None:
+        sim: SimDepthDevice, src: DepthSource, clock: StepClock) -> None:
     step(sim, src, clock, 3)
     last_seq = src._last_seq
     sim.set_fault("unplug")
@@ -205,7 +201,7 @@ def test_unplug_raises_then_reopen_waits_for_the_camera(
     assert last_seq is not None and frames[0].seq > last_seq  # seq keeps increasing
 
 
-def test_silent_stream_times_out(sim: SimDepthDevice, src: DepthSource, clock: Clock) -> None:
+def test_silent_stream_times_out(sim: SimDepthDevice, src: DepthSource, clock: StepClock) -> None:
     step(sim, src, clock, 1)
     sim.set_fault("silence")
     with pytest.raises(DriverTimeoutError, match=r"within 1.00 s"):
@@ -214,7 +210,7 @@ def test_silent_stream_times_out(sim: SimDepthDevice, src: DepthSource, clock: C
 
 
 def test_runner_reopens_after_replug(sim: SimDepthDevice, src: DepthSource,
-                                     clock: Clock) -> None:
+                                     clock: StepClock) -> None:
     src.close()
     runner = SourceRunner(src, backoff_s=0.1)
     got = 0

@@ -13,16 +13,12 @@ import pytest
 from drivers.errors import DriverUnavailableError
 from drivers.recorded import RecordedDepthSource
 from safety.frames import DepthFrame
+from tests.drivers.support import StepClock
 
 W, H = 64, 48
 
 
-class Clock:
-    def __init__(self) -> None:
-        self.t = 3_000_000_000
-
-    def __call__(self) -> int:
-        return self.t
+T0 = 3_000_000_000  # the clock's start, ns
 
 
 def scene_mm(i: int) -> np.ndarray:
@@ -32,7 +28,7 @@ def scene_mm(i: int) -> np.ndarray:
     return np.rint(img).astype(np.uint16)
 
 
-def read_all(src: RecordedDepthSource, clock: Clock, n: int, dt_ns: int) -> list[DepthFrame]:
+def read_all(src: RecordedDepthSource, clock: StepClock, n: int, dt_ns: int) -> list[DepthFrame]:
     out = []
     for _ in range(n):
         clock.t += dt_ns
@@ -48,7 +44,7 @@ def test_png_sequence_with_sidecar_intrinsics(tmp_path: Path) -> None:
         assert cv2.imwrite(str(tmp_path / f"d_{i:04d}.png"), scene_mm(i))
     (tmp_path / "camera.json").write_text(json.dumps(
         {"fps": 10, "fx": 40.0, "fy": 41.0, "cx": 31.5, "cy": 23.5}))
-    clock = Clock()
+    clock = StepClock(T0)
     src = RecordedDepthSource("depth0", f"file://{tmp_path}", width=W, height=H, clock=clock)
     src.open()
     got = read_all(src, clock, 8, 100_000_000)
@@ -63,7 +59,7 @@ def test_png_sequence_with_sidecar_intrinsics(tmp_path: Path) -> None:
 def test_pacing_holds_frames_until_due(tmp_path: Path) -> None:
     for i in range(3):
         cv2.imwrite(str(tmp_path / f"{i}.png"), scene_mm(i))
-    clock = Clock()
+    clock = StepClock(T0)
     src = RecordedDepthSource("depth0", f"file://{tmp_path}", width=W, height=H, fps=10,
                               clock=clock)
     src.open()
@@ -84,7 +80,7 @@ def test_ffv1_video_in_millimetres_loops(tmp_path: Path) -> None:
     for i in range(3):
         w.write(scene_mm(i))
     w.release()
-    clock = Clock()
+    clock = StepClock(T0)
     src = RecordedDepthSource("depth0", f"file://{path}", width=W, height=H, loop=True,
                               clock=clock)
     src.open()
@@ -102,7 +98,7 @@ def test_float_tiff_in_metres(tmp_path: Path) -> None:
         m = scene_mm(i).astype(np.float32) / 1000.0
         m[0, 0] = np.nan  # no return
         assert cv2.imwrite(str(tmp_path / f"{i}.tiff"), m)
-    clock = Clock()
+    clock = StepClock(T0)
     src = RecordedDepthSource("depth0", f"file://{tmp_path}", width=W, height=H, fps=30,
                               clock=clock)
     src.open()
@@ -118,7 +114,7 @@ def test_recorded_frames_meet_the_same_checks(tmp_path: Path) -> None:
     cv2.imwrite(str(tmp_path / "1.png"), scene_mm(0))  # identical: frozen
     cv2.imwrite(str(tmp_path / "2.png"), np.zeros((H, W), np.uint16))  # blind
     cv2.imwrite(str(tmp_path / "3.png"), np.full((H // 2, W // 2), 1000, np.uint16))
-    clock = Clock()
+    clock = StepClock(T0)
     src = RecordedDepthSource("depth0", f"file://{tmp_path}", width=W, height=H, fps=30,
                               clock=clock)
     src.open()

@@ -19,6 +19,7 @@ from drivers.errors import ConfigError, DriverIOError, DriverTimeoutError, Drive
 from drivers.rgb_v4l2 import RgbSource, build_rgb_source, open_v4l2, parse_rgb_url
 from drivers.sim.render_rgb import SimRgbCapture, sim_rgb, write_image_dir, write_video
 from safety.rgb_types import RgbFrame
+from tests.drivers.support import StepClock
 
 W, H = 64, 48
 PERIOD_NS = 100_000_000  # 10 fps
@@ -36,23 +37,18 @@ def index_of(img: np.ndarray) -> int:
     return round((float(np.median(img[4:12, 4:12])) - 15) / 18)
 
 
-class Clock:
-    def __init__(self, t_ns: int = 10_000_000_000) -> None:
-        self.t = t_ns
-
-    def __call__(self) -> int:
-        return self.t
+T0 = 10_000_000_000  # the clock's start, ns
 
 
-def source(url: str, clock: Clock | None = None, **kw: object) -> RgbSource:
+def source(url: str, clock: StepClock | None = None, **kw: object) -> RgbSource:
     kw.setdefault("width", W)
     kw.setdefault("height", H)
     kw.setdefault("fps", 10.0)
-    src = RgbSource("rgb0", url=url, clock=clock or Clock(), **kw)  # type: ignore[arg-type]
+    src = RgbSource("rgb0", url=url, clock=clock or StepClock(T0), **kw)  # type: ignore[arg-type]
     return src
 
 
-def drain(src: RgbSource, clock: Clock, n: int = 40, step_ns: int = 1000) -> list[RgbFrame]:
+def drain(src: RgbSource, clock: StepClock, n: int = 40, step_ns: int = 1000) -> list[RgbFrame]:
     out = []
     for _ in range(n):
         clock.t += step_ns
@@ -79,7 +75,7 @@ def test_recorded_video_plays_every_frame_in_order(tmp_path: Path, name: str,
                                                    fourcc: str) -> None:
     p = str(tmp_path / name)
     write_video(p, (frame(k) for k in range(10)), 10.0, fourcc)
-    clock = Clock()
+    clock = StepClock(T0)
     src = source("file://" + p, clock, replay="fast")
     src.open()
     got = drain(src, clock)
@@ -92,7 +88,7 @@ def test_recorded_video_plays_every_frame_in_order(tmp_path: Path, name: str,
 
 
 def test_lossless_recording_gives_the_written_pixels(mkv: str) -> None:
-    clock = Clock()
+    clock = StepClock(T0)
     src = source("file://" + mkv, clock, replay="fast")
     src.open()
     got = drain(src, clock)
@@ -106,7 +102,7 @@ def test_image_directory_and_pattern_through_cap_images(tmp_path: Path) -> None:
     d = tmp_path / "seq"
     write_image_dir(str(d), (frame(k) for k in range(6)))
     for url in ("file://" + str(d), "file://" + str(d / "frame_%06d.png")):
-        clock = Clock()
+        clock = StepClock(T0)
         src = source(url, clock, replay="fast")
         src.open()
         got = drain(src, clock, n=10)
@@ -116,7 +112,7 @@ def test_image_directory_and_pattern_through_cap_images(tmp_path: Path) -> None:
 
 
 def test_rate_pacing_stamps_due_times_and_skips_to_the_newest(mkv: str) -> None:
-    clock = Clock()
+    clock = StepClock(T0)
     src = source("file://" + mkv, clock)  # 10 fps from the file
     src.open()
     t0 = clock.t
@@ -136,7 +132,7 @@ def test_rate_pacing_stamps_due_times_and_skips_to_the_newest(mkv: str) -> None:
 
 
 def test_replay_fps_overrides_the_file_rate(mkv: str) -> None:
-    clock = Clock()
+    clock = StepClock(T0)
     src = source("file://" + mkv, clock, replay_fps=20.0)
     src.open()
     t0 = clock.t
@@ -148,7 +144,7 @@ def test_replay_fps_overrides_the_file_rate(mkv: str) -> None:
 
 
 def test_loop_restarts_the_recording(mkv: str) -> None:
-    clock = Clock()
+    clock = StepClock(T0)
     src = source("file://" + mkv, clock, replay="fast", loop=True)
     src.open()
     got = drain(src, clock, n=30)
@@ -162,7 +158,7 @@ def test_frozen_recording_is_rejected_and_sets_device_fault(tmp_path: Path) -> N
     p = str(tmp_path / "frozen.mkv")
     seq = [frame(0), frame(1)] + [frame(1)] * 6 + [frame(2)]
     write_video(p, seq, 10.0, "FFV1")
-    clock = Clock()
+    clock = StepClock(T0)
     src = source("file://" + p, clock, replay="fast", max_frozen_frames=5)
     src.open()
     seen = []
@@ -185,7 +181,7 @@ def test_truncated_recording_plays_what_is_there_then_ends(tmp_path: Path) -> No
     write_video(p, (frame(k) for k in range(20)), 10.0, "FFV1")
     data = Path(p).read_bytes()
     Path(p).write_bytes(data[: len(data) // 2])
-    clock = Clock()
+    clock = StepClock(T0)
     src = source("file://" + p, clock, replay="fast")
     src.open()
     got = drain(src, clock)
@@ -210,7 +206,7 @@ def test_corrupt_and_missing_recordings_fail_the_open(tmp_path: Path) -> None:
 def test_recording_deleted_while_playing_is_an_io_error_then_reopens(tmp_path: Path) -> None:
     p = str(tmp_path / "cam.mkv")
     write_video(p, (frame(k) for k in range(4)), 10.0, "FFV1")
-    clock = Clock()
+    clock = StepClock(T0)
     src = source("file://" + p, clock, replay="fast")
     runner = SourceRunner(src, backoff_s=0.2)
     assert runner.pump(clock.t) == 4
@@ -234,7 +230,7 @@ def test_wrong_resolution_dark_and_flat_frames_are_rejected(tmp_path: Path) -> N
     dark = (frame(1) // 40).astype(np.uint8)
     flat = np.full((H, W, 3), 120, np.uint8)
     write_image_dir(str(d), [small, dark, flat, frame(3)])
-    clock = Clock()
+    clock = StepClock(T0)
     src = source("file://" + str(d), clock, replay="fast")
     src.open()
     got = drain(src, clock, n=6)
@@ -256,11 +252,11 @@ def test_not_bgr_images_are_rejected() -> None:
 # -- the live path (V4L2-like capture stand-in) -----------------------------------------
 
 
-def live(clock: Clock, cap: SimRgbCapture, **kw: object) -> RgbSource:
+def live(clock: StepClock, cap: SimRgbCapture, **kw: object) -> RgbSource:
     return source("sim://rgb0", clock, capture_factory=cap.factory, **kw)
 
 
-def counting_capture(clock: Clock, **kw: object) -> tuple[SimRgbCapture, list[int]]:
+def counting_capture(clock: StepClock, **kw: object) -> tuple[SimRgbCapture, list[int]]:
     rendered: list[int] = []
 
     def render(t_ns: int) -> np.ndarray:
@@ -271,7 +267,7 @@ def counting_capture(clock: Clock, **kw: object) -> tuple[SimRgbCapture, list[in
 
 
 def test_live_read_drains_stale_buffered_frames_to_the_newest() -> None:
-    clock = Clock()
+    clock = StepClock(T0)
     cap, _ = counting_capture(clock)
     src = live(clock, cap, buffer_size=4)
     src.open()
@@ -293,7 +289,7 @@ def test_live_read_drains_stale_buffered_frames_to_the_newest() -> None:
 
 
 def test_live_read_delivers_the_newest_fresh_frame() -> None:
-    clock = Clock()
+    clock = StepClock(T0)
     cap, _ = counting_capture(clock)
     src = live(clock, cap, buffer_size=4)
     src.open()
@@ -311,7 +307,7 @@ def test_live_read_delivers_the_newest_fresh_frame() -> None:
 
 
 def test_buffer_size_one_is_asked_and_a_late_reader_waits_for_a_fresh_frame() -> None:
-    clock = Clock()
+    clock = StepClock(T0)
     cap, _ = counting_capture(clock)
     src = live(clock, cap)  # default buffer_size 1, as V4L2 devices get
     src.open()
@@ -330,7 +326,7 @@ def test_buffer_size_one_is_asked_and_a_late_reader_waits_for_a_fresh_frame() ->
 
 
 def test_without_device_stamps_the_grab_time_is_used() -> None:
-    clock = Clock()
+    clock = StepClock(T0)
     cap, _ = counting_capture(clock, stamps=False)
     src = live(clock, cap, buffer_size=4)
     src.open()
@@ -342,7 +338,7 @@ def test_without_device_stamps_the_grab_time_is_used() -> None:
 
 
 def test_device_clock_far_from_monotonic_is_mapped_onto_it() -> None:
-    clock = Clock()
+    clock = StepClock(T0)
     cap, _ = counting_capture(clock, stamp_offset_ns=-3_600_000_000_000)  # an hour behind
     src = live(clock, cap)
     src.open()
@@ -360,7 +356,7 @@ def test_device_clock_far_from_monotonic_is_mapped_onto_it() -> None:
 
 
 def test_frozen_live_stream_sets_device_fault_and_recovers() -> None:
-    clock = Clock()
+    clock = StepClock(T0)
     cap, _ = counting_capture(clock)
     src = live(clock, cap, max_frozen_frames=3)
     src.open()
@@ -392,7 +388,7 @@ class RepeatStampCapture(SimRgbCapture):
 
 
 def test_repeated_device_timestamp_is_a_frozen_stream() -> None:
-    clock = Clock(12_345_000_000)
+    clock = StepClock(12_345_000_000)
     cap = RepeatStampCapture(lambda t: frame(int(t // PERIOD_NS) % 20), W, H, fps=10.0,
                              clock=clock)
     src = live(clock, cap, max_frozen_frames=2, max_frame_age_s=100.0)
@@ -409,7 +405,7 @@ def test_repeated_device_timestamp_is_a_frozen_stream() -> None:
 
 
 def test_unplug_is_an_io_error_and_the_runner_reopens_with_backoff() -> None:
-    clock = Clock()
+    clock = StepClock(T0)
     cap, _ = counting_capture(clock)
     src = live(clock, cap)
     runner = SourceRunner(src, backoff_s=0.2)
@@ -435,7 +431,7 @@ def test_unplug_is_an_io_error_and_the_runner_reopens_with_backoff() -> None:
 
 
 def test_silence_longer_than_stall_timeout_raises_timeout() -> None:
-    clock = Clock()
+    clock = StepClock(T0)
     cap, _ = counting_capture(clock)
     src = live(clock, cap, stall_timeout_s=0.5)
     src.open()
@@ -452,7 +448,7 @@ def test_silence_longer_than_stall_timeout_raises_timeout() -> None:
 def test_vanished_device_path_is_reported_as_unplugged(tmp_path: Path) -> None:
     dev = tmp_path / "video7"
     dev.write_bytes(b"")
-    clock = Clock()
+    clock = StepClock(T0)
     cap, _ = counting_capture(clock)
     src = RgbSource("rgb0", url=f"v4l2://{dev}", width=W, height=H, fps=10.0, clock=clock,
                     capture_factory=cap.factory)
@@ -464,7 +460,7 @@ def test_vanished_device_path_is_reported_as_unplugged(tmp_path: Path) -> None:
 
 
 def test_live_faults_dark_and_wrong_resolution_are_rejected() -> None:
-    clock = Clock()
+    clock = StepClock(T0)
     cap, _ = counting_capture(clock)
     src = live(clock, cap)
     src.open()
@@ -542,7 +538,7 @@ def test_sim_rgb_renders_the_world_through_the_driver() -> None:
     world = World(SimRobot(), people=(PersonScript(name="ann", start_m=(1.0, 1.5)),))
     cfg = RgbSensor(kind="rgb", url="sim://rgb0", width_px=160, height_px=120, fps_hz=10,
                     pose={"xyz_m": (4.0, 3.0, 2.6), "rpy_deg": (-125.0, 0.0, 135.0)})
-    clock = Clock()
+    clock = StepClock(T0)
     src, cam = sim_rgb("rgb0", cfg, world, clock)
     runner = SourceRunner(src)
     runner.pump(clock.t)
@@ -647,7 +643,7 @@ def test_simulated_cell_chain_locates_the_walker_and_ignores_the_arm() -> None:
     cfg = RgbSensor(kind="rgb", url="sim://rgb0", width_px=320, height_px=240, fps_hz=10,
                     pose={"xyz_m": (4.5, 0.0, 2.8), "rpy_deg": (-130.0, 0.0, 90.0)},
                     detector={"min_area_px": 200, "downscale": 1, "warmup_frames": 8})
-    clock = Clock()
+    clock = StepClock(T0)
     src, cam = sim_rgb("rgb0", cfg, world, clock)
     per = build_rgb_perception("rgb0", cfg)
     runner = SourceRunner(src)

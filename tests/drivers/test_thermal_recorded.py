@@ -11,14 +11,9 @@ import pytest
 
 from drivers.recorded import RecordedThermalSource
 from safety.frames import ThermalFrame, degc_to_centikelvin
+from tests.drivers.support import StepClock
 
-
-class Clock:
-    def __init__(self) -> None:
-        self.t = 3_000_000_000
-
-    def __call__(self) -> int:
-        return self.t
+T0 = 3_000_000_000  # the clock's start, ns
 
 
 def scene_ck(i: int) -> np.ndarray:
@@ -28,7 +23,7 @@ def scene_ck(i: int) -> np.ndarray:
     return degc_to_centikelvin(t)
 
 
-def read_all(src: RecordedThermalSource, clock: Clock, n: int) -> list[ThermalFrame]:
+def read_all(src: RecordedThermalSource, clock: StepClock, n: int) -> list[ThermalFrame]:
     out = []
     for _ in range(n):
         clock.t += 115_000_000
@@ -47,7 +42,7 @@ def test_ffv1_centikelvin_is_radiometric(tmp_path: Path) -> None:
     for i in range(3):
         w.write(scene_ck(i))
     w.release()
-    clock = Clock()
+    clock = StepClock(T0)
     src = RecordedThermalSource("thermal0", f"file://{path}", clock=clock)
     src.open()
     got = read_all(src, clock, 5)
@@ -61,7 +56,7 @@ def test_ffv1_centikelvin_is_radiometric(tmp_path: Path) -> None:
 def test_png_pattern_through_cap_images(tmp_path: Path) -> None:
     for i in range(3):
         cv2.imwrite(str(tmp_path / f"t_{i:06d}.png"), scene_ck(i))
-    clock = Clock()
+    clock = StepClock(T0)
     src = RecordedThermalSource("thermal0", f"file://{tmp_path}/t_%06d.png", fps=8.7,
                                 clock=clock)
     src.open()
@@ -75,7 +70,7 @@ def test_8bit_images_are_relative_warmth(tmp_path: Path) -> None:
         img = (np.random.default_rng(i).integers(60, 90, (120, 160))).astype(np.uint8)
         img[40:110, 70:90] = 220
         cv2.imwrite(str(tmp_path / f"{i}.png"), img)
-    clock = Clock()
+    clock = StepClock(T0)
     src = RecordedThermalSource("thermal0", f"file://{tmp_path}", fps=8.7, clock=clock)
     src.open()
     got = read_all(src, clock, 2)
@@ -96,7 +91,7 @@ def test_recorded_ffc_and_implausible_frames(tmp_path: Path) -> None:
     hot[0, 0] = 64000
     hot[:60] = 1000  # -263 °C: implausible
     cv2.imwrite(str(tmp_path / "3.png"), hot)
-    clock = Clock()
+    clock = StepClock(T0)
     src = RecordedThermalSource("thermal0", f"file://{tmp_path}", fps=8.7, clock=clock)
     src.open()
     assert len(read_all(src, clock, 4)) == 1

@@ -17,30 +17,26 @@ from drivers.errors import DriverIOError, DriverTimeoutError, DriverUnavailableE
 from drivers.sim.seek_usb import SeekUsbBackend
 from drivers.thermal_seek import MODELS, SeekThermalSource
 from safety.frames import ThermalFrame
+from tests.drivers.support import StepClock, read_thermal_frames
 
 PERIOD_NS = 112_000_000  # a little over 1/9 s
 
 
-class Clock:
-    def __init__(self) -> None:
-        self.t = 1_000_000_000
-
-    def __call__(self) -> int:
-        return self.t
+T0 = 1_000_000_000  # the clock's start, ns
 
 
 @pytest.fixture
-def clock() -> Clock:
-    return Clock()
+def clock() -> StepClock:
+    return StepClock(T0)
 
 
 @pytest.fixture
-def backend(clock: Clock) -> SeekUsbBackend:
+def backend(clock: StepClock) -> SeekUsbBackend:
     return SeekUsbBackend(0x0010, clock=clock, shutter_period_s=0.0)
 
 
 @pytest.fixture
-def src(backend: SeekUsbBackend, clock: Clock) -> Iterator[SeekThermalSource]:
+def src(backend: SeekUsbBackend, clock: StepClock) -> Iterator[SeekThermalSource]:
     s = SeekThermalSource("thermal0", backend=backend, clock=clock, ffc_max_s=1.0,
                           stall_timeout_s=1.5)
     s.open()
@@ -48,15 +44,8 @@ def src(backend: SeekUsbBackend, clock: Clock) -> Iterator[SeekThermalSource]:
     s.close()
 
 
-def frames(src: SeekThermalSource, clock: Clock, n: int) -> list[ThermalFrame]:
-    out = []
-    for _ in range(n):
-        clock.t += PERIOD_NS
-        s = src.read(0.0)
-        if s is not None:
-            assert isinstance(s.payload, ThermalFrame)
-            out.append(s.payload)
-    return out
+def frames(src: SeekThermalSource, clock: StepClock, n: int) -> list[ThermalFrame]:
+    return read_thermal_frames(src, clock, n, PERIOD_NS)
 
 
 def test_pyusb_finds_the_emulated_camera(backend: SeekUsbBackend) -> None:
@@ -77,7 +66,7 @@ def test_startup_sequence_uses_vendor_requests(backend: SeekUsbBackend,
 
 
 def test_first_and_shutter_frames_are_skipped_then_images_are_relative_counts(
-        backend: SeekUsbBackend, src: SeekThermalSource, clock: Clock) -> None:
+        backend: SeekUsbBackend, src: SeekThermalSource, clock: StepClock) -> None:
     got = frames(src, clock, 5)
     assert src.skipped == {"first_frame": 1, "shutter": 1}
     assert len(got) == 3
@@ -93,7 +82,7 @@ def test_first_and_shutter_frames_are_skipped_then_images_are_relative_counts(
     assert start and start[0][2] == struct.pack("<I", 208 * 156)
 
 
-def test_wire_frame_ids_and_little_endian_words(src: SeekThermalSource, clock: Clock) -> None:
+def test_wire_frame_ids_and_little_endian_words(src: SeekThermalSource, clock: StepClock) -> None:
     m = MODELS[0x0010]
 
     def wire(frame_id: int, fill: int, ramp: bool = False) -> np.ndarray:
@@ -125,7 +114,7 @@ def test_wire_frame_ids_and_little_endian_words(src: SeekThermalSource, clock: C
     ("freeze", "frozen_identical"),
 ])
 def test_bad_frames_are_rejected(backend: SeekUsbBackend, src: SeekThermalSource,
-                                 clock: Clock, fault: str, reason: str) -> None:
+                                 clock: StepClock, fault: str, reason: str) -> None:
     assert len(frames(src, clock, 4)) == 2
     backend.set_fault(fault)
     assert frames(src, clock, 4) == []
@@ -143,7 +132,7 @@ def test_bad_frames_are_rejected(backend: SeekUsbBackend, src: SeekThermalSource
 
 def test_shutter_closed_too_long_is_a_device_fault(backend: SeekUsbBackend,
                                                    src: SeekThermalSource,
-                                                   clock: Clock) -> None:
+                                                   clock: StepClock) -> None:
     frames(src, clock, 3)
     backend.set_fault("ffc")
     assert frames(src, clock, 12) == []
@@ -156,7 +145,7 @@ def test_shutter_closed_too_long_is_a_device_fault(backend: SeekUsbBackend,
 
 def test_unplug_raises_enodev_and_replug_reopens(backend: SeekUsbBackend,
                                                  src: SeekThermalSource,
-                                                 clock: Clock) -> None:
+                                                 clock: StepClock) -> None:
     frames(src, clock, 3)
     backend.set_fault("unplug")
     clock.t += PERIOD_NS
@@ -171,7 +160,7 @@ def test_unplug_raises_enodev_and_replug_reopens(backend: SeekUsbBackend,
 
 
 def test_stalled_control_pipe_is_an_io_error(backend: SeekUsbBackend,
-                                             src: SeekThermalSource, clock: Clock) -> None:
+                                             src: SeekThermalSource, clock: StepClock) -> None:
     frames(src, clock, 3)
     backend.set_fault("stall")
     clock.t += PERIOD_NS
@@ -180,14 +169,14 @@ def test_stalled_control_pipe_is_an_io_error(backend: SeekUsbBackend,
 
 
 def test_silence_times_out(backend: SeekUsbBackend, src: SeekThermalSource,
-                           clock: Clock) -> None:
+                           clock: StepClock) -> None:
     frames(src, clock, 3)
     backend.set_fault("silence")
     with pytest.raises(DriverTimeoutError, match=r"within 1\.50 s"):
         frames(src, clock, 20)
 
 
-def test_compact_pro_geometry(clock: Clock) -> None:
+def test_compact_pro_geometry(clock: StepClock) -> None:
     be = SeekUsbBackend(0x0011, clock=clock, shutter_period_s=0.0)
     s = SeekThermalSource("thermal0", backend=be, clock=clock)
     s.open()

@@ -18,24 +18,20 @@ from drivers.errors import DriverIOError, DriverTimeoutError, DriverUnavailableE
 from drivers.sim.uvc_capture import SimLeptonCapture
 from drivers.thermal_uvc import Telemetry, ThermalUvcSource, open_v4l2_y16
 from safety.frames import ThermalFrame, degc_to_centikelvin
+from tests.drivers.support import StepClock, read_thermal_frames
 
 PERIOD_NS = 115_000_000  # just over 1/8.7 s
 
 
-class Clock:
-    def __init__(self) -> None:
-        self.t = 2_000_000_000
-
-    def __call__(self) -> int:
-        return self.t
+T0 = 2_000_000_000  # the clock's start, ns
 
 
 @pytest.fixture
-def clock() -> Clock:
-    return Clock()
+def clock() -> StepClock:
+    return StepClock(T0)
 
 
-def make(clock: Clock, **kw: Any) -> tuple[SimLeptonCapture, ThermalUvcSource]:
+def make(clock: StepClock, **kw: Any) -> tuple[SimLeptonCapture, ThermalUvcSource]:
     cap_kw = {k: kw.pop(k) for k in ("telemetry", "flatten", "render") if k in kw}
     cap = SimLeptonCapture(clock=clock, **cap_kw)
     src = ThermalUvcSource("thermal0", capture_factory=cap.factory, clock=clock,
@@ -45,25 +41,18 @@ def make(clock: Clock, **kw: Any) -> tuple[SimLeptonCapture, ThermalUvcSource]:
 
 
 @pytest.fixture
-def rig(clock: Clock) -> Iterator[tuple[SimLeptonCapture, ThermalUvcSource]]:
+def rig(clock: StepClock) -> Iterator[tuple[SimLeptonCapture, ThermalUvcSource]]:
     cap, src = make(clock)
     yield cap, src
     src.close()
 
 
-def frames(src: ThermalUvcSource, clock: Clock, n: int) -> list[ThermalFrame]:
-    out = []
-    for _ in range(n):
-        clock.t += PERIOD_NS
-        s = src.read(0.0)
-        if s is not None:
-            assert isinstance(s.payload, ThermalFrame)
-            out.append(s.payload)
-    return out
+def frames(src: ThermalUvcSource, clock: StepClock, n: int) -> list[ThermalFrame]:
+    return read_thermal_frames(src, clock, n, PERIOD_NS)
 
 
 def test_centikelvin_frames_become_degrees(rig: tuple[SimLeptonCapture, ThermalUvcSource],
-                                          clock: Clock) -> None:
+                                          clock: StepClock) -> None:
     _cap, src = rig
     got = frames(src, clock, 3)
     assert len(got) == 3
@@ -85,7 +74,7 @@ def test_telemetry_words_low_word_first() -> None:
     assert t.frame_counter == 0x12345678
 
 
-def test_flattened_frames_are_reshaped(clock: Clock) -> None:
+def test_flattened_frames_are_reshaped(clock: StepClock) -> None:
     _cap, src = make(clock, flatten=True)
     try:
         got = frames(src, clock, 2)
@@ -97,7 +86,7 @@ def test_flattened_frames_are_reshaped(clock: Clock) -> None:
 
 
 def test_ffc_frames_are_stale_not_bad_and_too_long_is_a_fault(
-        rig: tuple[SimLeptonCapture, ThermalUvcSource], clock: Clock) -> None:
+        rig: tuple[SimLeptonCapture, ThermalUvcSource], clock: StepClock) -> None:
     cap, src = rig
     frames(src, clock, 2)
     cap.set_fault("ffc")
@@ -112,7 +101,7 @@ def test_ffc_frames_are_stale_not_bad_and_too_long_is_a_fault(
     assert src.device_fault == ""
 
 
-def test_renderer_ffc_flag_reaches_the_telemetry(clock: Clock) -> None:
+def test_renderer_ffc_flag_reaches_the_telemetry(clock: StepClock) -> None:
     calls = {"n": 0}
 
     def render(t_ns: int) -> tuple[np.ndarray, bool]:
@@ -130,7 +119,7 @@ def test_renderer_ffc_flag_reaches_the_telemetry(clock: Clock) -> None:
 
 
 def test_repeated_frame_counter_is_frozen(rig: tuple[SimLeptonCapture, ThermalUvcSource],
-                                          clock: Clock) -> None:
+                                          clock: StepClock) -> None:
     cap, src = rig
     frames(src, clock, 2)
     cap.set_fault("freeze")
@@ -139,7 +128,7 @@ def test_repeated_frame_counter_is_frozen(rig: tuple[SimLeptonCapture, ThermalUv
     assert "frozen" in src.device_fault
 
 
-def test_without_telemetry_identical_frames_count_as_ffc(clock: Clock) -> None:
+def test_without_telemetry_identical_frames_count_as_ffc(clock: StepClock) -> None:
     cap, src = make(clock, telemetry=False)
     try:
         frames(src, clock, 2)
@@ -158,7 +147,7 @@ def test_without_telemetry_identical_frames_count_as_ffc(clock: Clock) -> None:
     ("rgb", "not_y16"),
 ])
 def test_implausible_frames_are_rejected(rig: tuple[SimLeptonCapture, ThermalUvcSource],
-                                         clock: Clock, fault: str, reason: str) -> None:
+                                         clock: StepClock, fault: str, reason: str) -> None:
     cap, src = rig
     frames(src, clock, 1)
     cap.set_fault(fault)
@@ -167,7 +156,7 @@ def test_implausible_frames_are_rejected(rig: tuple[SimLeptonCapture, ThermalUvc
     assert src.snapshot_counters().bad_in_row == 3
 
 
-def test_startup_range_refuses_non_radiometric_values(clock: Clock) -> None:
+def test_startup_range_refuses_non_radiometric_values(clock: StepClock) -> None:
     def agc(t_ns: int) -> np.ndarray:  # ~8000 counts: radiometry off
         return np.random.default_rng(t_ns).integers(7900, 8300, (120, 160)).astype(np.uint16)
 
@@ -187,7 +176,7 @@ def test_startup_range_refuses_non_radiometric_values(clock: Clock) -> None:
 
 
 def test_silence_times_out(rig: tuple[SimLeptonCapture, ThermalUvcSource],
-                           clock: Clock) -> None:
+                           clock: StepClock) -> None:
     cap, src = rig
     frames(src, clock, 1)
     cap.set_fault("silence")
@@ -236,7 +225,7 @@ def test_missing_v4l2_device_names_sensor_and_fix() -> None:
 class StampedCapture:
     """A capture whose buffers carry a V4L2 timestamp (ms) via CAP_PROP_POS_MSEC."""
 
-    def __init__(self, clock: Clock, lag_ms: float) -> None:
+    def __init__(self, clock: StepClock, lag_ms: float) -> None:
         self.clock, self.lag_ms, self.n = clock, lag_ms, 0
 
     def read(self) -> tuple[bool, np.ndarray]:
@@ -255,7 +244,7 @@ class StampedCapture:
 
 @pytest.mark.parametrize("lag_ms, expect_lag_ns", [(20.0, 20_000_000), (900.0, 0),
                                                    (-5.0, 0)])
-def test_buffer_timestamp_used_when_plausible(clock: Clock, lag_ms: float,
+def test_buffer_timestamp_used_when_plausible(clock: StepClock, lag_ms: float,
                                               expect_lag_ns: int) -> None:
     cap = StampedCapture(clock, lag_ms)
     src = ThermalUvcSource("thermal0", capture_factory=lambda: cap, clock=clock)
