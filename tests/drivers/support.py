@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, TypeVar
 
-from safety.frames import ThermalFrame
+T = TypeVar("T")
 
 
 class StepClock:
@@ -17,14 +17,15 @@ class StepClock:
         return self.t
 
 
-def read_thermal_frames(src: Any, clock: StepClock, n: int, period_ns: int
-                        ) -> list[ThermalFrame]:
-    """Step the clock by `period_ns` `n` times, reading `src` each time; the frames read."""
+def read_frames(src: Any, clock: StepClock, n: int, period_ns: int, kind: type[T]
+                ) -> list[T]:
+    """Step the clock by `period_ns` `n` times, reading `src` each time; the payloads read,
+    each checked to be a `kind`."""
     out = []
     for _ in range(n):
         clock.t += period_ns
         s = src.read(0.0)
         if s is not None:
-            assert isinstance(s.payload, ThermalFrame)
+            assert isinstance(s.payload, kind)
             out.append(s.payload)
     return out

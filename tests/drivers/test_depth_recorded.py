@@ -13,7 +13,7 @@ import pytest
 from drivers.errors import DriverUnavailableError
 from drivers.recorded import RecordedDepthSource
 from safety.frames import DepthFrame
-from tests.drivers.support import StepClock
+from tests.drivers.support import StepClock, read_frames
 
 W, H = 64, 48
 
@@ -29,14 +29,7 @@ def scene_mm(i: int) -> np.ndarray:
 
 
 def read_all(src: RecordedDepthSource, clock: StepClock, n: int, dt_ns: int) -> list[DepthFrame]:
-    out = []
-    for _ in range(n):
-        clock.t += dt_ns
-        s = src.read(0.0)
-        if s is not None:
-            assert isinstance(s.payload, DepthFrame)
-            out.append(s.payload)
-    return out
+    return read_frames(src, clock, n, dt_ns, DepthFrame)
 
 
 def test_png_sequence_with_sidecar_intrinsics(tmp_path: Path) -> None:

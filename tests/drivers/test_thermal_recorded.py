@@ -11,7 +11,7 @@ import pytest
 
 from drivers.recorded import RecordedThermalSource
 from safety.frames import ThermalFrame, degc_to_centikelvin
-from tests.drivers.support import StepClock
+from tests.drivers.support import StepClock, read_frames
 
 T0 = 3_000_000_000  # the clock's start, ns
 
@@ -24,14 +24,7 @@ def scene_ck(i: int) -> np.ndarray:
 
 
 def read_all(src: RecordedThermalSource, clock: StepClock, n: int) -> list[ThermalFrame]:
-    out = []
-    for _ in range(n):
-        clock.t += 115_000_000
-        s = src.read(0.0)
-        if s is not None:
-            assert isinstance(s.payload, ThermalFrame)
-            out.append(s.payload)
-    return out
+    return read_frames(src, clock, n, 115_000_000, ThermalFrame)
 
 
 def test_ffv1_centikelvin_is_radiometric(tmp_path: Path) -> None:

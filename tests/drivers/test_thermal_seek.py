@@ -17,7 +17,7 @@ from drivers.errors import DriverIOError, DriverTimeoutError, DriverUnavailableE
 from drivers.sim.seek_usb import SeekUsbBackend
 from drivers.thermal_seek import MODELS, SeekThermalSource
 from safety.frames import ThermalFrame
-from tests.drivers.support import StepClock, read_thermal_frames
+from tests.drivers.support import StepClock, read_frames
 
 PERIOD_NS = 112_000_000  # a little over 1/9 s
 
@@ -45,7 +45,7 @@ def src(backend: SeekUsbBackend, clock: StepClock) -> Iterator[SeekThermalSource
 
 
 def frames(src: SeekThermalSource, clock: StepClock, n: int) -> list[ThermalFrame]:
-    return read_thermal_frames(src, clock, n, PERIOD_NS)
+    return read_frames(src, clock, n, PERIOD_NS, ThermalFrame)
 
 
 def test_pyusb_finds_the_emulated_camera(backend: SeekUsbBackend) -> None:

@@ -18,7 +18,7 @@ from drivers.errors import DriverIOError, DriverTimeoutError, DriverUnavailableE
 from drivers.sim.uvc_capture import SimLeptonCapture
 from drivers.thermal_uvc import Telemetry, ThermalUvcSource, open_v4l2_y16
 from safety.frames import ThermalFrame, degc_to_centikelvin
-from tests.drivers.support import StepClock, read_thermal_frames
+from tests.drivers.support import StepClock, read_frames
 
 PERIOD_NS = 115_000_000  # just over 1/8.7 s
 
@@ -48,7 +48,7 @@ def rig(clock: StepClock) -> Iterator[tuple[SimLeptonCapture, ThermalUvcSource]]
 
 
 def frames(src: ThermalUvcSource, clock: StepClock, n: int) -> list[ThermalFrame]:
-    return read_thermal_frames(src, clock, n, PERIOD_NS)
+    return read_frames(src, clock, n, PERIOD_NS, ThermalFrame)
 
 
 def test_centikelvin_frames_become_degrees(rig: tuple[SimLeptonCapture, ThermalUvcSource],
