@@ -61,6 +61,8 @@ sensors:
     required: true
     max_age_s: 0.1
     pose: {xyz_m: [0.0, -1.5, 3.2], rpy_deg: [-150.0, 0.0, 0.0]}
+    # intrusion_distance_m: 0.208  # C for people this camera sees: only once validated
+    #                              # that it sees arms (d <= 40 mm) over the whole zone
   thermal0:                     # FLIR Lepton 3.5 on a PureThermal board
     kind: thermal
     url: "v4l2:///dev/video0"

@@ -15,6 +15,7 @@ safety:
   reaction_time_s: 0.1
   restart_delay_s: 1.0
   ramp_up_per_s: 1.0
+  point_radius_m: 0.05  # the oracle's arm points lie on the arm's axis (radius 0.05 m)
 robot:
   model: UR5e
   url: "sim://"
@@ -31,6 +32,9 @@ sensors:
     noise_m: 0.02
     latency_s: 0.03
     sigma_m: 0.05
+    # The oracle reports every body and reaching arm up to the hand (detection capability
+    # d <= 40 mm): C = 8 (40 - 14) mm (ISO 13855) for the people it sees.
+    intrusion_distance_m: 0.208
 console:
   enabled: false
 logging:

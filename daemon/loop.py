@@ -108,7 +108,8 @@ class HoldLastEstimator:
                     velocity_m_s=d.velocity_m_s or (0.0, 0.0, 0.0),
                     radius_m=d.radius_m, height_m=d.height_m, sigma_m=d.sigma_m,
                     confirmed=True, velocity_measured=d.velocity_m_s is not None,
-                    category=d.category, sources=(sensor,), points_m=d.points_m))
+                    category=d.category, sources=(sensor,), points_m=d.points_m,
+                    seen_by=(sensor,)))
         return tuple(people)
 
 

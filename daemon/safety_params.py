@@ -44,6 +44,9 @@ def decision_params(cfg: CellConfig) -> DecisionParams:
         measured_human_speed_floor_m_s=s.measured_human_speed_floor_m_s,
         measured_human_speed_k_sigma=s.measured_human_speed_k_sigma,
         intrusion_distance_m=s.intrusion_distance_m,
+        intrusion_distance_by_sensor={name: float(sensor.intrusion_distance_m)
+                                      for name, sensor in cfg.sensors.items()
+                                      if sensor.intrusion_distance_m is not None},
         sensing_k_sigma=s.sensing_k_sigma,
         sensing_uncertainty_min_m=s.sensing_uncertainty_min_m,
         point_radius_m=s.point_radius_m,

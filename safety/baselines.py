@@ -8,6 +8,11 @@ so that they are safe too: inside the slow radius the fraction is capped at
 `link-origins`: the ISO/TS 15066 law evaluated only at the link frame origins (points,
 no link volume) with a constant human speed, as common open-source ROS monitors do.
 
+Both use the whole-body intrusion distance `intrusion_distance_m` and ignore the per-sensor
+values (`intrusion_distance_by_sensor`): a smaller C is safe only for a law that measures
+from the link surfaces (with C = 0.2 m, link-origins violates the protective distance in
+the `run-approach` scenario; `make bench-ssm --set ...`, see the README).
+
 Cell frame, SI units.
 """
 

@@ -50,6 +50,7 @@ class PeopleArrays:
     velocity_sigma_m_s: F64  # (K,) 1-sigma per velocity component (inf: unknown)
     clouds: tuple[F64 | None, ...]
     age_s: F64  # (K,) how old each person's data is at decision time (>= 0)
+    seen_by: tuple[tuple[str, ...], ...] = ()  # per person: the sensors that saw it lately
 
 
 def people_arrays(people: Sequence[Person], now_ns: int | None = None) -> PeopleArrays:
@@ -73,6 +74,7 @@ def people_arrays(people: Sequence[Person], now_ns: int | None = None) -> People
                      np.asarray(p.points_m, dtype=np.float64).reshape(-1, 3) for p in ps),
         age_s=np.array([0.0 if ref is None else max(0.0, (ref - p.t_ns) * 1e-9) for p in ps],
                        dtype=np.float64),
+        seen_by=tuple(p.seen_by for p in ps),
     )
 
 
@@ -98,6 +100,18 @@ def z_d(sigma_m: F64, params: DecisionParams) -> F64:
     """Sensing uncertainty Z_d (m) per person: k sigma, not below the configured minimum."""
     out: F64 = np.maximum(params.sensing_k_sigma * sigma_m, params.sensing_uncertainty_min_m)
     return out
+
+
+def intrusion_distances(people: PeopleArrays, params: DecisionParams) -> F64:
+    """C (m) per person: the smallest `params.intrusion_distance_by_sensor` value among the
+    sensors that saw the person lately (what can reach toward the robot unseen depends on
+    the sensor that sees the body); `params.intrusion_distance_m` (whole body) for a person
+    seen only by sensors not listed, or by none lately (coasting)."""
+    whole = params.intrusion_distance_m
+    by = params.intrusion_distance_by_sensor
+    seen = people.seen_by or ((),) * len(people.ids)
+    return np.array([min((by.get(s, whole) for s in names), default=whole) for names in seen],
+                    dtype=np.float64)
 
 
 def human_speeds(params: DecisionParams, people: PeopleArrays, separation_m: F64,
@@ -140,6 +154,7 @@ def evaluate_pairs(
     stop_code: ReasonCode = ReasonCode.SSM_STOP,
     peak_unscaled_m_s: float,
     v_unknown_m_s: F64 | None = None,
+    intrusion_m: F64 | None = None,
 ) -> Limit:
     """Apply the law to K x L pairs (arrays (K, L) and (K, L, 3)).
 
@@ -154,6 +169,8 @@ def evaluate_pairs(
     the effective speed factor (None: unknown, use `v_unknown_m_s` (K, L) toward the person,
     by default `params.max_link_speed_m_s`). `iso_human_speed`: the human speed per pair
     from `human_speeds`; False: the constant `params.human_speed_m_s` (baseline).
+    `intrusion_m` (K,): C per person (`intrusion_distances`); None: the whole-body
+    `params.intrusion_distance_m` for everyone.
     """
     diff = person_point_m - robot_point_m
     norm = np.linalg.norm(diff, axis=2)
@@ -179,7 +196,8 @@ def evaluate_pairs(
     zd = np.broadcast_to(z_d(people.sigma_m, params)[:, None], separation_m.shape)
     t_rk = np.maximum(t_r, people.age_s + params.command_latency_margin_s)  # (K,)
     tr = np.broadcast_to(t_rk[:, None], separation_m.shape)
-    c = params.intrusion_distance_m
+    c = np.broadcast_to((np.full(len(people.ids), params.intrusion_distance_m)
+                         if intrusion_m is None else intrusion_m)[:, None], separation_m.shape)
     zr = params.robot_uncertainty_m
     approaching = v_r_unscaled > 0.0
     u_pair = np.where(approaching, v_r_unscaled, 1.0)
@@ -207,7 +225,7 @@ def evaluate_pairs(
         "S_h": float(v_h[i, j]) * (t_r_ij + t_s),
         "S_r": v_r * t_r_ij,
         "S_s": s_s,
-        "C": c,
+        "C": float(c[i, j]),
         "Z_d": float(zd[i, j]),
         "Z_r": zr,
     }
@@ -246,7 +264,8 @@ def evaluate_pairs(
 def cellguard_limit(
     robot: RobotState, people: PeopleArrays, params: DecisionParams, t_r: float
 ) -> Limit:
-    """The full law: every (person, link capsule) pair, people as capsules and clouds."""
+    """The full law: every (person, link capsule) pair, people as capsules and clouds, C
+    from the sensors that see each person (`intrusion_distances`)."""
     if not people.ids:
         return Limit(1.0, (), None)
     motion = link_motion(params.dh, np.asarray(robot.q_rad, dtype=np.float64),
@@ -267,4 +286,5 @@ def cellguard_limit(
         params=params, t_r=t_r, eff=eff, people=people,
         names=motion.capsules.names, separation_m=geom.separation_m,
         person_point_m=geom.person_point_m, robot_point_m=geom.robot_point_m,
-        robot_point_v_m_s=v_pt, v_unknown_m_s=v_unknown, peak_unscaled_m_s=peak)
+        robot_point_v_m_s=v_pt, v_unknown_m_s=v_unknown, peak_unscaled_m_s=peak,
+        intrusion_m=intrusion_distances(people, params))

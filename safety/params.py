@@ -49,15 +49,18 @@ class DecisionParams:
     speed `human_speed_m_s` beyond `human_close_distance_m`, `human_speed_close_m_s` within;
     `use_measured_human_speed` lets a measured directed speed replace the ISO speed: its
     upper bound v_dir + `measured_human_speed_k_sigma` * sigma_v, never below
-    `measured_human_speed_floor_m_s`; `intrusion_distance_m` (C); Z_d =
+    `measured_human_speed_floor_m_s`; `intrusion_distance_m` (C, whole body), lowered for
+    a person lately seen by a sensor listed in `intrusion_distance_by_sensor` (name -> C
+    from its detection capability; the smallest of those sensors' applies); Z_d =
     max(`sensing_k_sigma` * sigma, `sensing_uncertainty_min_m`); `point_radius_m` (radius
     of each point-cloud point); `stop_distance_m` (surface separation below which the
     fraction is 0).
     Restart: `restart_delay_s`, `ramp_up_per_s`, `manual_restart`.
     Inputs: `degraded_fraction` caps the fraction while that optional source (by name) is
     unhealthy (missing name: 0).
-    Baselines: `strategy`; zones radii (None: sized with ISO 13855 from the reach and the
-    worst-case speed) and `zone_slow_fraction`.
+    Baselines: `strategy` (baselines use the whole-body `intrusion_distance_m` only); zones
+    radii (None: sized with ISO 13855 from the reach and the worst-case speed) and
+    `zone_slow_fraction`.
     """
 
     dh: DhParams = field(default_factory=_ur5e)
@@ -77,6 +80,7 @@ class DecisionParams:
     measured_human_speed_floor_m_s: float = 1.6
     measured_human_speed_k_sigma: float = 2.0
     intrusion_distance_m: float = 0.85
+    intrusion_distance_by_sensor: Mapping[str, float] = field(default_factory=dict)
     sensing_k_sigma: float = 3.0
     sensing_uncertainty_min_m: float = 0.0
     point_radius_m: float = 0.0

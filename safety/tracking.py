@@ -52,7 +52,8 @@ estimate predicted to `now_ns`; sigma_m = √(largest eigenvalue of the position
 covariance); velocity_sigma_m_s = √(velocity variance per axis); velocity_measured once
 that sigma is at most `velocity_converged_sigma_m_s` and the track is not coasting;
 radius/height the largest of each sensor's latest detection within `extent_window_s`;
-points from the newest cloud.
+points from the newest cloud; seen_by the sensors with a detection within
+`extent_window_s` before `now_ns`.
 """
 
 from __future__ import annotations
@@ -619,7 +620,9 @@ class PeopleTracker:
             velocity_measured=(not coasting and t.state is TrackState.CONFIRMED
                                and sigma_v <= prm.velocity_converged_sigma_m_s),
             category=category, sources=tuple(sorted(t.sources)), points_m=points,
-            velocity_sigma_m_s=sigma_v)
+            velocity_sigma_m_s=sigma_v,
+            seen_by=tuple(sorted(s for s, t_ns in t.sources.items()
+                                 if t_ns >= now_ns - window_ns)))
 
     def _hold(self, healthy: list[Detection], track_of: dict[int, _Track], now_ns: int,
               healthy_sensors: frozenset[str], sensor_frames_ns: Mapping[str, int] | None,
@@ -711,6 +714,7 @@ class PeopleTracker:
                 position_m=(float(d.position_m[0]), float(d.position_m[1]), 0.0),
                 velocity_m_s=vel, radius_m=float(d.radius_m), height_m=float(d.height_m),
                 sigma_m=float(d.sigma_m), confirmed=False, velocity_measured=False,
-                category=Category.UNKNOWN, sources=(d.sensor,), points_m=d.points_m))
+                category=Category.UNKNOWN, sources=(d.sensor,), points_m=d.points_m,
+                seen_by=(d.sensor,)))
         self._satellites = keep
         return out

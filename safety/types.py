@@ -82,7 +82,9 @@ class Person:
     Same geometry conventions as `Detection`; `velocity_m_s` is the estimated velocity
     (zeros when unknown: the SSM law then applies the ISO 13855 speed) and
     `velocity_sigma_m_s` the 1-sigma of each of its components (inf: unknown). `sigma_m`
-    feeds Z_d. `track_id` is stable across cycles; `sources` names the sensors that saw it.
+    feeds Z_d. `track_id` is stable across cycles; `sources` names the sensors that saw it,
+    `seen_by` those that saw it lately (the tracker's `extent_window_s` before `t_ns`):
+    the SSM law takes the intrusion distance C from their detection capability.
     """
 
     track_id: int
@@ -98,6 +100,7 @@ class Person:
     sources: tuple[str, ...] = ()
     points_m: FloatArray | None = None
     velocity_sigma_m_s: float = math.inf
+    seen_by: tuple[str, ...] = ()
 
 
 class RobotMode(enum.IntEnum):

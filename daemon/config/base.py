@@ -54,6 +54,9 @@ class SensorBase(Strict):
     max_bad_frames: Annotated[int, Field(ge=1)] = 10  # this many rejected in a row -> FAULT
     pose: Pose = Pose()  # T_cell_<sensor>
     degraded_fraction: Fraction = 0.0  # speed cap while this optional source is unhealthy
+    # C (m) for people this sensor sees, from its detection capability d (ISO 13855:
+    # 8 (d - 14) mm for d <= 40 mm); None: safety.intrusion_distance_m (whole body)
+    intrusion_distance_m: Annotated[float, Field(ge=0, le=1.2)] | None = None
 
 
 class Area(Strict):

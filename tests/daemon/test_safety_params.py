@@ -43,6 +43,7 @@ def test_defaults_map_onto_the_params() -> None:
     assert p.max_joint_speed_rad_s == pytest.approx((np.pi,) * 6)
     assert p.tool == (((0.0, 0.0, 0.0), (0.0, 0.0, 0.15), 0.06),)
     assert p.degraded_fraction == {"oracle0": 0.0, "thermal0": 0.3}
+    assert p.intrusion_distance_by_sensor == {}
     assert p.strategy == "cellguard" and p.zone_slow_fraction == 0.3
     assert np.array_equal(p.t_cell_base, np.eye(4))
 
@@ -127,6 +128,27 @@ robot:
 ])
 def test_bad_ssm_keys_are_named(extra: str, expected: str) -> None:
     assert expected in errors_of(extra)
+
+
+SENSORS_C = """
+cell: {name: t, simulated: true}
+sensors:
+  oracle0: {kind: oracle, intrusion_distance_m: %s}
+  thermal0: {kind: thermal, required: false}
+"""
+
+
+def test_a_sensors_intrusion_distance_is_mapped_by_name() -> None:
+    p = decision_params(parse_yaml_model(CellConfig, SENSORS_C % "0.208", "cell.yaml"))
+    assert p.intrusion_distance_by_sensor == {"oracle0": 0.208}  # thermal0: whole body
+
+
+@pytest.mark.parametrize("bad", ["-0.1", "1.5", "'near'"])
+def test_a_bad_sensor_intrusion_distance_names_the_key(bad: str) -> None:
+    with pytest.raises(ConfigError) as exc:
+        parse_yaml_model(CellConfig, SENSORS_C % bad, "cell.yaml")
+    assert "sensors.oracle0.intrusion_distance_m: Input should be" in str(exc.value)
+    assert bad in str(exc.value)
 
 
 @pytest.mark.parametrize("name", ["sim-cell.yaml", "sim-oracle.yaml", "cell-example.yaml"])

@@ -43,6 +43,27 @@ def test_monitored_human_speed_keeps_a_turning_person_safe() -> None:
     assert mon["mean_speed_fraction"] > iso["mean_speed_fraction"]
 
 
+def test_the_oracles_intrusion_distance_keeps_a_reaching_arm_safe() -> None:
+    # sim-oracle.yaml gives the oracle C = 0.208 m (it reports bodies and arms up to the
+    # hand); the full law measures to the arm and the link surfaces, so that is enough.
+    cfg, sc = str(CONFIG_DIR / "sim-oracle.yaml"), str(SCENARIO_DIR / "reach_over_table.yaml")
+    fine = run_one(cfg, sc, "cellguard")
+    whole = run_one(cfg, sc, "cellguard", ("sensors.oracle0.intrusion_distance_m=null",))
+    assert fine["violations"] == 0 and fine["collisions"] == 0
+    assert fine["mean_speed_fraction"] > whole["mean_speed_fraction"]
+
+
+def test_link_origins_needs_the_whole_body_intrusion_distance() -> None:
+    # Why the baselines ignore the per-sensor C: measured from the joint origins, the law
+    # misses the link volume, and with the oracle's C it lets a link run into a runner's
+    # protective distance (ground truth). With the whole-body C it does not.
+    cfg, sc = str(CONFIG_DIR / "sim-oracle.yaml"), str(SCENARIO_DIR / "run_approach.yaml")
+    small = run_one(cfg, sc, "link-origins", ("safety.intrusion_distance_m=0.208",))
+    whole = run_one(cfg, sc, "link-origins")
+    assert small["violations"] > 0
+    assert whole["violations"] == 0 and whole["collisions"] == 0
+
+
 def test_table_checks_name_what_failed() -> None:
     rows = [{"scenario": "x", "strategy": s, "violations": v, "collisions": 0,
              "robot_cycles_completed": c, "mean_speed_fraction": 0.5,

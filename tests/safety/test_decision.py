@@ -325,6 +325,52 @@ def test_point_cloud_arm_limits_more_than_the_body() -> None:
     assert reach.command.fraction < body.command.fraction
 
 
+# --- intrusion distance per sensor ---------------------------------------------------
+
+BY_SENSOR = replace(P, intrusion_distance_by_sensor={"oracle0": 0.2, "depth0": 0.3})
+
+
+def test_a_person_seen_by_a_capable_sensor_gets_its_intrusion_distance() -> None:
+    whole = decide(RUNNING, snap((person(seen_by=("radar0",)),)), NOW, BY_SENSOR)
+    fine = decide(RUNNING, snap((person(seen_by=("oracle0",)),)), NOW, BY_SENSOR)
+    assert whole.detail["ssm"]["C"] == pytest.approx(0.85)
+    assert fine.detail["ssm"]["C"] == pytest.approx(0.2)
+    assert 0.0 < whole.command.fraction < fine.command.fraction
+    ssm = fine.detail["ssm"]
+    assert ssm["S_p"] == pytest.approx(sum(ssm[k] for k in ("S_h", "S_r", "S_s", "C", "Z_d",
+                                                             "Z_r")))
+
+
+@pytest.mark.parametrize(("seen_by", "c_m"), [
+    (("depth0", "radar0"), 0.3),  # the most capable sensor that sees the body
+    (("depth0", "oracle0"), 0.2),
+    (("rgb0",), 0.85),  # not listed: whole body
+    ((), 0.85),  # seen by no sensor lately (coasting): whole body
+])
+def test_intrusion_distance_is_the_smallest_of_the_sensors_that_see_the_person(
+        seen_by: tuple[str, ...], c_m: float) -> None:
+    d = decide(RUNNING, snap((person(seen_by=seen_by),)), NOW, BY_SENSOR)
+    assert d.detail["ssm"]["C"] == pytest.approx(c_m)
+
+
+def test_intrusion_distance_is_per_person() -> None:
+    # two people at the same place: the one only the radar sees limits (whole-body C)
+    people = (person(1, seen_by=("oracle0",)), person(2, seen_by=("radar0",)))
+    d = decide(RUNNING, snap(people), NOW, BY_SENSOR)
+    assert d.detail["ssm"]["person_id"] == 2 and d.detail["ssm"]["C"] == pytest.approx(0.85)
+    alone = decide(RUNNING, snap((person(2, seen_by=("radar0",)),)), NOW, BY_SENSOR)
+    assert d.command.fraction == pytest.approx(alone.command.fraction)
+
+
+@pytest.mark.parametrize("strategy", ["link-origins", "zones"])
+def test_baselines_keep_the_whole_body_intrusion_distance(strategy: str) -> None:
+    seen = (person(seen_by=("oracle0",)),)
+    plain = decide(RUNNING, snap(seen), NOW, replace(P, strategy=strategy))
+    by = decide(RUNNING, snap(seen), NOW, replace(BY_SENSOR, strategy=strategy))
+    assert by.command.fraction == plain.command.fraction
+    assert by.detail["ssm"] == plain.detail["ssm"]
+
+
 def test_tool_capsule_counts() -> None:
     params = replace(P, tool=(((0.0, 0.0, 0.0), (0.0, 0.0, 0.6), 0.05),))
     d = decide(RUNNING, snap((person(),)), NOW, params)

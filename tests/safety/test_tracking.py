@@ -406,6 +406,25 @@ def test_track_lost_near_the_robot_coasts_with_growing_uncertainty() -> None:
     assert abs(coasting[-1].position_m[0] - 0.0) < 1.0
 
 
+def test_seen_by_names_only_the_sensors_that_saw_the_person_lately() -> None:
+    # depth and radar until 1.0 s, then depth alone until 2.0 s, then nobody (coasting):
+    # the intrusion distance C follows the sensors that see the body now.
+    def drop(sensor: str, t: float, i: int) -> bool:
+        return t > 2.0 or (sensor == "radar0" and t > 1.0)
+
+    params = TrackerParams(max_coast_near_robot_s=2.0, near_robot_m=2.0)
+    cycles = simulate(lambda t: [np.array([1.0, 0.0])], [DEPTH, RADAR], 3.0, seed=5, drop=drop)
+    out = {round(now / NS, 2): ps for now, ps in run(PeopleTracker(params), cycles,
+                                                     robot=np.array([[1.5, 0.0, 0.0]]))}
+    assert params.extent_window_s == 0.5
+    assert out[0.9][0].seen_by == ("depth0", "radar0")
+    assert out[1.4][0].seen_by == ("depth0", "radar0")  # the radar's last is 0.4 s old
+    assert out[1.6][0].seen_by == ("depth0",)
+    assert out[1.6][0].sources == ("depth0", "radar0")
+    coasting = out[2.6][0]
+    assert coasting.confirmed and coasting.seen_by == ()
+
+
 def test_track_lost_far_from_the_robot_is_deleted_sooner() -> None:
     params = TrackerParams(max_coast_s=0.5, max_coast_near_robot_s=2.0, near_robot_m=2.0)
     tr = PeopleTracker(params)
