@@ -65,23 +65,28 @@ def run_one(config: str, scenario_path: str, strategy: str,
 
 def table(rows: list[dict[str, Any]]) -> str:
     head = (f"{'scenario':<24} {'strategy':<13} {'violations':>10} {'collisions':>10} "
-            f"{'cycles':>7} {'mean frac':>9} {'min sep m':>9}")
+            f"{'cycles':>7} {'mean frac':>9} {'min sep m':>9} {'margin m':>8}")
     out = [head, "-" * len(head)]
     for r in rows:
-        sep = r.get("min_separation_m")
+        sep, margin = r.get("min_separation_m"), r.get("min_approach_margin_m")
         sep_txt = "-" if sep is None else f"{sep:.3f}"
+        margin_txt = "-" if margin is None else f"{margin:.3f}"
         out.append(f"{r['scenario']:<24} {r['strategy']:<13} {r['violations']:>10} "
                    f"{r['collisions']:>10} {r['robot_cycles_completed']:>7} "
-                   f"{r['mean_speed_fraction']:>9.3f} {sep_txt:>9}")
+                   f"{r['mean_speed_fraction']:>9.3f} {sep_txt:>9} {margin_txt:>8}")
     out.append("-" * len(head))
     for s in STRATEGIES:
         mine = [r for r in rows if r["strategy"] == s]
         if not mine:
             continue
         mean = sum(r["mean_speed_fraction"] for r in mine) / len(mine)
+        margins = [r["min_approach_margin_m"] for r in mine
+                   if r.get("min_approach_margin_m") is not None]
+        worst = f"{min(margins):.3f}" if margins else "-"
         out.append(f"{'TOTAL':<24} {s:<13} {sum(r['violations'] for r in mine):>10} "
                    f"{sum(r['collisions'] for r in mine):>10} "
-                   f"{sum(r['robot_cycles_completed'] for r in mine):>7} {mean:>9.3f}")
+                   f"{sum(r['robot_cycles_completed'] for r in mine):>7} {mean:>9.3f} "
+                f"{'':>9} {worst:>8}")
     return "\n".join(out)
 
 

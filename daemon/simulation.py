@@ -179,6 +179,8 @@ def _metrics(cell: SimCell, loop: SafetyLoop, truth: TruthMonitor,
         "violations": truth.violations,
         "collisions": truth.collisions,
         "min_separation_m": None if math.isinf(min_sep) else round(min_sep, 4),
+        "min_approach_margin_m": (None if math.isinf(truth.min_approach_margin_m)
+                                  else round(truth.min_approach_margin_m, 4)),
         "robot_cycles_completed": cell.world.robot.cycles_completed,
         "mean_speed_fraction": round(float(fr.mean()), 4),
         "time_stopped_s": round(truth.time_stopped_s, 3),

@@ -7,7 +7,9 @@ distance S_p = v_h (T_r + T_s) + v_r T_r + S_s with C = Z_d = Z_r = 0, where T_s
 simulated robot's own stopping time from now (it brakes along its path, every point
 halting together: `SimRobot.stopping_time_s`) and S_s = v_r T_s / 2 (each point's speed
 falls linearly to 0). A step is a *violation* when some link moves toward a person
-(v_r > 1 mm/s) while S < S_p; a *collision* when S <= 0 while the robot moves.
+(v_r > 1 mm/s) while S < S_p; a *collision* when S <= 0 while the robot moves. The
+*approach margin* is the smallest S - S_p over the pairs whose link moves toward the person
+(inf when none does): how close the run came to a violation.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ class TruthSample:
     violation: bool
     collision: bool
     moving: bool
+    approach_margin_m: float = float("inf")  # min S - S_p over links moving toward a person
 
 
 @dataclass
@@ -45,6 +48,7 @@ class TruthMonitor:
     collisions: int = 0
     steps: int = 0
     min_separation_m: float = float("inf")
+    min_approach_margin_m: float = float("inf")
     time_stopped_s: float = 0.0
     samples: list[TruthSample] = field(default_factory=list)
     record_every: int = 1
@@ -55,6 +59,7 @@ class TruthMonitor:
         self.violations += int(s.violation)
         self.collisions += int(s.collision)
         self.min_separation_m = min(self.min_separation_m, s.separation_m)
+        self.min_approach_margin_m = min(self.min_approach_margin_m, s.approach_margin_m)
         if not s.moving:
             self.time_stopped_s += dt_s
         if self.steps % self.record_every == 0:
@@ -109,5 +114,6 @@ def judge(world: World, reaction_time_s: float) -> TruthSample:
     violation = bool(np.any(toward & (margin < 0)))
     collision = bool(moving and np.any(sep <= 0))
     k = np.unravel_index(np.argmin(margin), margin.shape)
+    approach = float(margin[toward].min()) if bool(np.any(toward)) else float("inf")
     return TruthSample(world.t_s, float(sep.min()), float(s_p[k]), float(margin[k]),
-                       violation, collision, moving)
+                       violation, collision, moving, approach)

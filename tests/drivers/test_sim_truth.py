@@ -62,3 +62,23 @@ def test_judge_counts_the_robot_stopping_time() -> None:
     assert quick.separation_m == slow.separation_m
     assert slow.protective_m >= quick.protective_m + 1.0 * 0.5  # v_h >= 1 m/s toward it
     assert slow.margin_m < quick.margin_m
+
+
+def test_approach_margin_counts_only_links_moving_toward_a_person() -> None:
+    robot = SimRobot()
+    _at_full_speed(robot)
+    walker = PersonScript(name="a", start_m=(1.8, 0.0),
+                          path=({"to_m": (0.9, 0.0), "speed_m_s": 1.0},))  # type: ignore[arg-type]
+    world = World(robot, people=(walker,))
+    samples = []
+    for _ in range(100):
+        world.step(0.02)
+        samples.append(judge(world, 0.1))
+    approaching = [s for s in samples if s.approach_margin_m != float("inf")]
+    assert approaching and len(approaching) < len(samples)  # links come and go
+    assert all(s.approach_margin_m >= s.margin_m for s in samples)
+    assert all((s.approach_margin_m < 0.0) == s.violation for s in samples)
+    robot.set_slider(0.0)
+    for _ in range(100):
+        world.step(0.02)
+    assert not robot.moving and judge(world, 0.1).approach_margin_m == float("inf")

@@ -12,8 +12,9 @@ from daemon.simulation import run_simulation
 from drivers.sim.scenario import load_scenario
 from tests.conftest import CONFIG_DIR, ROOT, SCENARIO_DIR
 
-KEYS = {"violations", "collisions", "min_separation_m", "robot_cycles_completed",
-        "mean_speed_fraction", "time_stopped_s", "cycles", "deadline_misses", "latency_ms"}
+KEYS = {"violations", "collisions", "min_separation_m", "min_approach_margin_m",
+        "robot_cycles_completed", "mean_speed_fraction", "time_stopped_s", "cycles",
+        "deadline_misses", "latency_ms"}
 
 
 def test_cli_writes_the_metrics_contract_and_a_plot(tmp_path: Path) -> None:
