@@ -52,8 +52,9 @@ estimate predicted to `now_ns`; sigma_m = √(largest eigenvalue of the position
 covariance); velocity_sigma_m_s = √(velocity variance per axis); velocity_measured once
 that sigma is at most `velocity_converged_sigma_m_s` and the track is not coasting;
 radius/height the largest of each sensor's latest detection within `extent_window_s`;
-points from the newest cloud; seen_by the sensors with a detection within
-`extent_window_s` before `now_ns`.
+points from the newest cloud; seen_by the sensors whose newest frame (a detection or a
+time in `sensor_frames_ns`) has the person in it, taken within `extent_window_s` before
+`now_ns`.
 """
 
 from __future__ import annotations
@@ -295,6 +296,7 @@ class PeopleTracker:
         self._satellites: dict[tuple[object, ...], int] = {}
         # sensor -> (frame t_ns, handed over at now_ns, [(detection, track id)])
         self._held: dict[str, tuple[int, int, list[tuple[Detection, int | None]]]] = {}
+        self._newest_frame_ns: dict[str, int] = {}  # per sensor, from detections and frames
         self._counters: dict[str, int] = {
             "detections": 0, "ignored_unhealthy": 0, "invalid": 0, "repeated_frame": 0,
             "too_old": 0,
@@ -429,6 +431,9 @@ class PeopleTracker:
                 fresh.append(d)
                 new_keys[key] = d.t_ns
         self._seen.update(new_keys)
+        for sensor, t_frame in [*((d.sensor, d.t_ns) for d in fresh),
+                                *(sensor_frames_ns or {}).items()]:
+            self._newest_frame_ns[sensor] = max(t_frame, self._newest_frame_ns.get(sensor, t_frame))
         self._seen_order.extend((v, k) for k, v in new_keys.items())
         while self._seen_order and self._seen_order[0][0] < now_ns - 2 * max_age_ns:
             self._seen.pop(self._seen_order.popleft()[1], None)
@@ -620,9 +625,12 @@ class PeopleTracker:
             velocity_measured=(not coasting and t.state is TrackState.CONFIRMED
                                and sigma_v <= prm.velocity_converged_sigma_m_s),
             category=category, sources=tuple(sorted(t.sources)), points_m=points,
-            velocity_sigma_m_s=sigma_v,
-            seen_by=tuple(sorted(s for s, t_ns in t.sources.items()
-                                 if t_ns >= now_ns - window_ns)))
+            velocity_sigma_m_s=sigma_v, seen_by=self._seen_by(t, now_ns - window_ns))
+
+    def _seen_by(self, t: _Track, since_ns: int) -> tuple[str, ...]:
+        """The sensors whose newest frame has this track in it, taken after `since_ns`."""
+        return tuple(sorted(s for s, t_ns in t.sources.items()
+                            if t_ns >= max(since_ns, self._newest_frame_ns.get(s, t_ns))))
 
     def _hold(self, healthy: list[Detection], track_of: dict[int, _Track], now_ns: int,
               healthy_sensors: frozenset[str], sensor_frames_ns: Mapping[str, int] | None,

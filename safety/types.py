@@ -83,8 +83,8 @@ class Person:
     (zeros when unknown: the SSM law then applies the ISO 13855 speed) and
     `velocity_sigma_m_s` the 1-sigma of each of its components (inf: unknown). `sigma_m`
     feeds Z_d. `track_id` is stable across cycles; `sources` names the sensors that saw it,
-    `seen_by` those that saw it lately (the tracker's `extent_window_s` before `t_ns`):
-    the SSM law takes the intrusion distance C from their detection capability.
+    `seen_by` those whose newest frame has it (taken within the tracker's `extent_window_s`
+    before `t_ns`): the SSM law takes the intrusion distance C from their capability.
     """
 
     track_id: int

@@ -425,6 +425,23 @@ def test_seen_by_names_only_the_sensors_that_saw_the_person_lately() -> None:
     assert coasting.confirmed and coasting.seen_by == ()
 
 
+def test_a_sensor_whose_newest_frame_misses_the_person_no_longer_sees_it() -> None:
+    # the radar keeps delivering frames (sensor_frames_ns) but stops seeing the person at
+    # 1.0 s: from its next frame on it is not in seen_by, without waiting for the window
+    def drop(sensor: str, t: float, i: int) -> bool:
+        return sensor == "radar0" and t > 1.0
+
+    cycles = simulate(lambda t: [np.array([1.0, 0.0])], [DEPTH, RADAR], 1.5, seed=6, drop=drop)
+    tr = PeopleTracker()
+    seen = {}
+    for now, dets in cycles:
+        frames = {"radar0": now} if now > 1.0 * NS else None
+        people = tr.update(dets, now, ALL, None, frames)
+        seen[round(now / NS, 2)] = people[0].seen_by if people else None
+    assert seen[0.98] == ("depth0", "radar0")
+    assert seen[1.02] == ("depth0",) and seen[1.4] == ("depth0",)
+
+
 def test_track_lost_far_from_the_robot_is_deleted_sooner() -> None:
     params = TrackerParams(max_coast_s=0.5, max_coast_near_robot_s=2.0, near_robot_m=2.0)
     tr = PeopleTracker(params)
