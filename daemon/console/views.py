@@ -268,16 +268,16 @@ def people(v: ViewInput) -> View:
                     "velocity_measured": p.velocity_measured, "radius_m": p.radius_m,
                     "height_m": p.height_m, "sigma_m": p.sigma_m, "confirmed": p.confirmed,
                     "category": p.category.value, "sources": p.sources,
-                    "age_s": _age_s(v, p.t_ns)})
+                    "seen_by": p.seen_by, "age_s": _age_s(v, p.t_ns)})
         pos = "({:.2f}, {:.2f})".format(*p.position_m[:2])
         rows.append([str(p.track_id), pos, _num(speed, ".2f"),
                      "yes" if p.velocity_measured else "no", p.category.value,
                      "yes" if p.confirmed else "no", _num(p.sigma_m, ".2f"),
-                     ",".join(p.sources) or "-"])
+                     ",".join(p.seen_by) or "-", ",".join(p.sources) or "-"])
     if not rows:
         return View({"people": []}, ["no people tracked"])
     lines = _table(["track", "pos_m (x,y)", "speed_m_s", "measured", "category", "confirmed",
-                    "sigma_m", "seen by"], rows)
+                    "sigma_m", "seen now", "seen ever"], rows)
     return View(jsonable({"people": out}), lines)
 
 

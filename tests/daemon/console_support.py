@@ -92,7 +92,7 @@ SSM_DETAIL = {"person_id": 7, "link": "forearm", "separation_m": 1.20, "S_p": 1.
 def people_one() -> tuple[Person, ...]:
     return (Person(track_id=7, t_ns=T0_NS, position_m=(1.0, 0.5, 0.9),
                    velocity_m_s=(-0.3, 0.4, 0.0), velocity_measured=True,
-                   sources=("radar0",)),)
+                   sources=("depth0", "radar0"), seen_by=("radar0",)),)
 
 
 def reset_pending_report(cycle: int = 1) -> CycleReport:

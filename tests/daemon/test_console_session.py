@@ -140,6 +140,9 @@ def test_sensor_rate_is_computed_from_sampled_reports_without_detail() -> None:
 def test_people_lists_tracks() -> None:
     p = Rig().json("people")["data"]["people"]
     assert p[0]["track_id"] == 7 and p[0]["speed_m_s"] == pytest.approx(0.5)
+    assert p[0]["seen_by"] == ["radar0"] and p[0]["sources"] == ["depth0", "radar0"]
+    text = Rig().run("people")
+    assert "seen now" in text and "radar0" in text and "depth0,radar0" in text
     assert "no people tracked" in Rig(board_with(report())).run("people")
 
 
