@@ -52,9 +52,9 @@ estimate predicted to `now_ns`; sigma_m = √(largest eigenvalue of the position
 covariance); velocity_sigma_m_s = √(velocity variance per axis); velocity_measured once
 that sigma is at most `velocity_converged_sigma_m_s` and the track is not coasting;
 radius/height the largest of each sensor's latest detection within `extent_window_s`;
-points from the newest cloud; seen_by the sensors whose newest frame (a detection or a
-time in `sensor_frames_ns`) has the person in it, taken within `extent_window_s` before
-`now_ns`.
+points from the newest cloud; seen_by the healthy sensors whose newest frame (a detection
+or a time in `sensor_frames_ns`) has the person in it, taken within `extent_window_s`
+before `now_ns`.
 """
 
 from __future__ import annotations
@@ -465,7 +465,8 @@ class PeopleTracker:
         cnt["tracks_deleted"] += len(deleted)
         self._tracks = [t for t in self._tracks if t.state is not TrackState.DELETED]
 
-        people = [self._person(t, pred[t.track_id], now_ns) for t in self._tracks]
+        people = [self._person(t, pred[t.track_id], now_ns, healthy_sensors)
+                  for t in self._tracks]
         check = self._hold(healthy, track_of, now_ns, healthy_sensors, sensor_frames_ns)
         people.extend(self._satellites_for(check, people, now_ns))
         return tuple(people)
@@ -600,7 +601,8 @@ class PeopleTracker:
 
     # ---------------------------------------------------------------- output
 
-    def _person(self, t: _Track, pred: tuple[State, Cov, bool], now_ns: int) -> Person:
+    def _person(self, t: _Track, pred: tuple[State, Cov, bool], now_ns: int,
+                healthy_sensors: frozenset[str]) -> Person:
         prm = self.params
         x, c, coasting = pred
         sigma = math.sqrt(max(c[0], 0.0))
@@ -625,12 +627,15 @@ class PeopleTracker:
             velocity_measured=(not coasting and t.state is TrackState.CONFIRMED
                                and sigma_v <= prm.velocity_converged_sigma_m_s),
             category=category, sources=tuple(sorted(t.sources)), points_m=points,
-            velocity_sigma_m_s=sigma_v, seen_by=self._seen_by(t, now_ns - window_ns))
+            velocity_sigma_m_s=sigma_v,
+            seen_by=self._seen_by(t, now_ns - window_ns, healthy_sensors))
 
-    def _seen_by(self, t: _Track, since_ns: int) -> tuple[str, ...]:
-        """The sensors whose newest frame has this track in it, taken after `since_ns`."""
+    def _seen_by(self, t: _Track, since_ns: int, healthy: frozenset[str]) -> tuple[str, ...]:
+        """The healthy sensors whose newest frame has this track in it, taken after
+        `since_ns`."""
         return tuple(sorted(s for s, t_ns in t.sources.items()
-                            if t_ns >= max(since_ns, self._newest_frame_ns.get(s, t_ns))))
+                            if s in healthy
+                            and t_ns >= max(since_ns, self._newest_frame_ns.get(s, t_ns))))
 
     def _hold(self, healthy: list[Detection], track_of: dict[int, _Track], now_ns: int,
               healthy_sensors: frozenset[str], sensor_frames_ns: Mapping[str, int] | None,

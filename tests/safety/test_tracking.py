@@ -440,6 +440,9 @@ def test_a_sensor_whose_newest_frame_misses_the_person_no_longer_sees_it() -> No
         seen[round(now / NS, 2)] = people[0].seen_by if people else None
     assert seen[0.98] == ("depth0", "radar0")
     assert seen[1.02] == ("depth0",) and seen[1.4] == ("depth0",)
+    # a sensor that is not healthy sees nobody, from the cycle it is judged so
+    people = tr.update([], cycles[-1][0] + NS // 50, frozenset({"radar0"}), None, None)
+    assert people and people[0].seen_by == ()
 
 
 def test_track_lost_far_from_the_robot_is_deleted_sooner() -> None:
