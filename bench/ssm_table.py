@@ -7,7 +7,8 @@ mean commanded speed fraction, with totals and the acceptance checks (cellguard:
 violations and collisions everywhere; >= 1.3x the cycles of zones; >= link-origins).
 
 Options: `--config FILE`, `--scenarios DIR`, `--only NAME[,NAME]`, `--jobs N` (processes),
-`--set KEY=VALUE` (config override, repeatable).
+`--set KEY=VALUE` (config override, repeatable), `--seed N` (every scenario with this seed
+instead of its own: other noise, dropouts and sensor flaws).
 Exit 1 when a check fails. Not part of `python -m bench` (it takes minutes).
 """
 
@@ -44,7 +45,7 @@ def _override(cfg: Any, sets: tuple[str, ...]) -> Any:
 
 
 def run_one(config: str, scenario_path: str, strategy: str,
-            sets: tuple[str, ...] = ()) -> dict[str, Any]:
+            sets: tuple[str, ...] = (), seed: int | None = None) -> dict[str, Any]:
     """Metrics of one scenario under one strategy (fast, simulated clock)."""
     import logging
 
@@ -54,6 +55,8 @@ def run_one(config: str, scenario_path: str, strategy: str,
 
     cfg = with_strategy(_override(load_config(config), sets), strategy)
     sc = load_scenario(scenario_path)
+    if seed is not None:
+        sc = sc.model_copy(update={"seed": seed})
     t0 = time.perf_counter()
     logging.disable(logging.WARNING)  # state-change warnings would drown the table
     try:
@@ -112,13 +115,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a config key, e.g. safety.intrusion_distance_m=0.2")
+    ap.add_argument("--seed", type=int, help="run every scenario with this seed")
     args = ap.parse_args(argv)
     paths = sorted(Path(args.scenarios).glob("*.yaml"))
     if args.only:
         keep = set(args.only.split(","))
         paths = [p for p in paths if p.stem in keep]
     sets = tuple(args.set)
-    jobs = [(args.config, str(p), s, sets) for p in paths for s in STRATEGIES]
+    jobs = [(args.config, str(p), s, sets, args.seed) for p in paths for s in STRATEGIES]
     t0 = time.perf_counter()
     if args.jobs > 1:
         with ProcessPoolExecutor(max_workers=args.jobs) as pool:

@@ -64,6 +64,16 @@ def test_link_origins_needs_the_whole_body_intrusion_distance() -> None:
     assert whole["violations"] == 0 and whole["collisions"] == 0
 
 
+def test_another_seed_gives_another_run_and_the_same_seed_the_same() -> None:
+    cfg, sc = str(CONFIG_DIR / "sim-oracle.yaml"), str(SCENARIO_DIR / "walk_approach_short.yaml")
+    own = run_one(cfg, sc, "cellguard")
+    other = run_one(cfg, sc, "cellguard", (), 101)
+    again = run_one(cfg, sc, "cellguard", (), 101)
+    assert other["mean_speed_fraction"] != own["mean_speed_fraction"]
+    assert again["mean_speed_fraction"] == other["mean_speed_fraction"]
+    assert other["violations"] == 0 and other["collisions"] == 0
+
+
 def test_table_checks_name_what_failed() -> None:
     rows = [{"scenario": "x", "strategy": s, "violations": v, "collisions": 0,
              "robot_cycles_completed": c, "mean_speed_fraction": 0.5,
