@@ -35,6 +35,14 @@ def test_stopping_time_is_how_long_the_robot_takes_to_halt() -> None:
     assert robot.stopping_time_s == 0.0
 
 
+def _walker_at(robot: SimRobot, start_x: float, to_x: float, speed: float) -> World:
+    """`robot` at full speed and one person walking along x toward its base."""
+    _at_full_speed(robot)
+    walker = PersonScript(name="a", start_m=(start_x, 0.0),
+                          path=({"to_m": (to_x, 0.0), "speed_m_s": speed},))  # type: ignore[arg-type]
+    return World(robot, people=(walker,))
+
+
 class _SlowToStop(SimRobot):
     """The same robot, but its stop takes `t_stop_s` whatever its speed."""
 
@@ -50,10 +58,7 @@ def test_judge_counts_the_robot_stopping_time() -> None:
     # person walks meanwhile, so the protective distance grows with T_s and a separation
     # that was enough becomes a violation.
     robot = _SlowToStop()
-    _at_full_speed(robot)
-    walker = PersonScript(name="a", start_m=(1.6, 0.0),
-                          path=({"to_m": (0.0, 0.0), "speed_m_s": 1.5},))  # type: ignore[arg-type]
-    world = World(robot, people=(walker,))
+    world = _walker_at(robot, 1.6, 0.0, 1.5)
     world.step(0.1)
     robot.t_stop_s = 0.0
     quick = judge(world, 0.1)
@@ -66,10 +71,7 @@ def test_judge_counts_the_robot_stopping_time() -> None:
 
 def test_approach_margin_counts_only_links_moving_toward_a_person() -> None:
     robot = SimRobot()
-    _at_full_speed(robot)
-    walker = PersonScript(name="a", start_m=(1.8, 0.0),
-                          path=({"to_m": (0.9, 0.0), "speed_m_s": 1.0},))  # type: ignore[arg-type]
-    world = World(robot, people=(walker,))
+    world = _walker_at(robot, 1.8, 0.9, 1.0)
     samples = []
     for _ in range(100):
         world.step(0.02)
