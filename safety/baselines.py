@@ -10,8 +10,8 @@ no link volume) with a constant human speed, as common open-source ROS monitors 
 
 Both use the whole-body intrusion distance `intrusion_distance_m` and ignore the per-sensor
 values (`intrusion_distance_by_sensor`): a smaller C is safe only for a law that measures
-from the link surfaces (with C = 0.2 m, link-origins violates the protective distance in
-the `run-approach` scenario; `make bench-ssm --set ...`, see the README).
+from the link surfaces (with C = 0.208 m, link-origins breaks the true protective distance
+in the `run-approach` scenario: `tests/hil/test_ssm_scenarios.py`).
 
 Cell frame, SI units.
 """
