@@ -19,7 +19,7 @@ from drivers.errors import ConfigError, DriverIOError, DriverTimeoutError, Drive
 from drivers.rgb_v4l2 import RgbSource, build_rgb_source, open_v4l2, parse_rgb_url
 from drivers.sim.render_rgb import SimRgbCapture, sim_rgb, write_image_dir, write_video
 from safety.rgb_types import RgbFrame
-from tests.drivers.support import StepClock
+from tests.drivers.support import StepClock, read_frames
 
 W, H = 64, 48
 PERIOD_NS = 100_000_000  # 10 fps
@@ -49,14 +49,7 @@ def source(url: str, clock: StepClock | None = None, **kw: object) -> RgbSource:
 
 
 def drain(src: RgbSource, clock: StepClock, n: int = 40, step_ns: int = 1000) -> list[RgbFrame]:
-    out = []
-    for _ in range(n):
-        clock.t += step_ns
-        s = src.read(0.0)
-        if s is not None:
-            assert isinstance(s.payload, RgbFrame)
-            out.append(s.payload)
-    return out
+    return read_frames(src, clock, n, step_ns, RgbFrame)
 
 
 @pytest.fixture
