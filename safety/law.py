@@ -50,7 +50,7 @@ class PeopleArrays:
     velocity_sigma_m_s: F64  # (K,) 1-sigma per velocity component (inf: unknown)
     clouds: tuple[F64 | None, ...]
     age_s: F64  # (K,) how old each person's data is at decision time (>= 0)
-    seen_by: tuple[tuple[str, ...], ...] = ()  # per person: the sensors that saw it lately
+    seen_by: tuple[tuple[str, ...], ...]  # per person: the sensors that see it now
 
 
 def people_arrays(people: Sequence[Person], now_ns: int | None = None) -> PeopleArrays:
@@ -104,14 +104,13 @@ def z_d(sigma_m: F64, params: DecisionParams) -> F64:
 
 def intrusion_distances(people: PeopleArrays, params: DecisionParams) -> F64:
     """C (m) per person: the smallest `params.intrusion_distance_by_sensor` value among the
-    sensors that saw the person lately (what can reach toward the robot unseen depends on
-    the sensor that sees the body); `params.intrusion_distance_m` (whole body) for a person
-    seen only by sensors not listed, or by none lately (coasting)."""
+    sensors that see the person now (`Person.seen_by`: what can reach toward the robot
+    unseen depends on the sensor that sees the body); `params.intrusion_distance_m` (whole
+    body) for a person seen only by sensors not listed, or by none (coasting)."""
     whole = params.intrusion_distance_m
     by = params.intrusion_distance_by_sensor
-    seen = people.seen_by or ((),) * len(people.ids)
-    return np.array([min((by.get(s, whole) for s in names), default=whole) for names in seen],
-                    dtype=np.float64)
+    return np.array([min((by.get(s, whole) for s in names), default=whole)
+                     for names in people.seen_by], dtype=np.float64)
 
 
 def human_speeds(params: DecisionParams, people: PeopleArrays, separation_m: F64,

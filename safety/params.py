@@ -50,7 +50,7 @@ class DecisionParams:
     `use_measured_human_speed` lets a measured directed speed replace the ISO speed: its
     upper bound v_dir + `measured_human_speed_k_sigma` * sigma_v, never below
     `measured_human_speed_floor_m_s`; `intrusion_distance_m` (C, whole body), lowered for
-    a person lately seen by a sensor listed in `intrusion_distance_by_sensor` (name -> C
+    a person a sensor listed in `intrusion_distance_by_sensor` sees now (name -> C
     from its detection capability; the smallest of those sensors' applies); Z_d =
     max(`sensing_k_sigma` * sigma, `sensing_uncertainty_min_m`); `point_radius_m` (radius
     of each point-cloud point); `stop_distance_m` (surface separation below which the
